@@ -1,0 +1,30 @@
+"""qlmujoco: tabular Q-learning multi-goal path planning, executed by a Pioneer 3-DX in MuJoCo.
+
+Data flows one way: map (`grid`) -> MDP (`mdp`) -> planner (`qlearning`, `planners`, `exact`)
+-> `Path` (`path`) -> scene and controller -> simulation -> metrics -> report.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("qlmujoco")
+except PackageNotFoundError:  # running from a source tree that was not installed
+    __version__ = "0.1.0"
+
+from .grid import GridMap, MapError, load_map, parse_map
+from .mdp import MDP, RewardWeights, build_mdp
+from .path import Path, Pose, path_from_actions
+
+__all__ = [
+    "GridMap",
+    "MapError",
+    "load_map",
+    "parse_map",
+    "MDP",
+    "RewardWeights",
+    "build_mdp",
+    "Path",
+    "Pose",
+    "path_from_actions",
+    "__version__",
+]

@@ -1,0 +1,284 @@
+"""Grid maps: the plain-text map format and the `GridMap` value type.
+
+Format (one file per map, UTF-8 text)::
+
+    title: LARS 2023, map 1          <- optional `key: value` header lines
+    cell_size: 0.5                   <- metres per cell (default 0.5)
+    ..........                       <- the grid: one character per cell
+    ......##..                          `#` obstacle, `.` free,
+    .#.#.2##..                          `1`..`9` targets, in target order
+
+Conventions (those of ``shared/reference/maps.md``): a cell is ``(row, col)``, 0-based, row 0 is the
+first grid line. Rows run along +x and columns along +y; the centre of cell ``(row, col)`` is at
+``x = s * (row + 0.5)``, ``y = s * (col + 0.5)`` for cell size ``s``. Heading 0 faces +x (row + 1),
+1 faces +y (col + 1), 2 faces -x, 3 faces -y; a left turn adds one (+90 degrees).
+The border of the grid is a wall.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path as FilePath
+
+import numpy as np
+
+MAX_TARGETS = 8
+"""Most targets a map may have: the visited set is one bit per target in a uint8."""
+
+HEADING_DROW = (1, 0, -1, 0)
+HEADING_DCOL = (0, 1, 0, -1)
+"""Cell step for a forward move at each heading: heading h moves (row, col) by
+(HEADING_DROW[h], HEADING_DCOL[h])."""
+
+MAPS_DIR = FilePath(__file__).resolve().parent.parent / "models" / "maps"
+
+Cell = tuple[int, int]
+
+
+class MapError(ValueError):
+    """A map file or map text that cannot be used; the message names source, line and column."""
+
+
+@dataclass(frozen=True, eq=False)
+class GridMap:
+    """A rectangular occupancy grid with ordered target cells.
+
+    Attributes:
+        obstacles: bool array (rows, cols), True where a shelf or wall stands; read-only.
+        targets: target cells in target order (bit i of the visited set is ``targets[i]``).
+        cell_size: edge of one square cell in metres.
+        name: short name (the file stem unless a ``name:`` header says otherwise).
+        metadata: the header lines, as (key, value) pairs in file order.
+    """
+
+    obstacles: np.ndarray
+    targets: tuple[Cell, ...]
+    cell_size: float = 0.5
+    name: str = "map"
+    metadata: tuple[tuple[str, str], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        obstacles = np.array(self.obstacles, dtype=bool)
+        obstacles.setflags(write=False)
+        object.__setattr__(self, "obstacles", obstacles)
+        object.__setattr__(self, "targets", tuple((int(r), int(c)) for r, c in self.targets))
+        if obstacles.ndim != 2 or obstacles.size == 0:
+            raise MapError(f"{self.name}: obstacles must be a non-empty 2-D array")
+        if not self.cell_size > 0:
+            raise MapError(f"{self.name}: cell_size must be positive, got {self.cell_size}")
+        if not 1 <= len(self.targets) <= MAX_TARGETS:
+            raise MapError(f"{self.name}: needs 1 to {MAX_TARGETS} targets, got {len(self.targets)}")
+        if len(set(self.targets)) != len(self.targets):
+            raise MapError(f"{self.name}: two targets share a cell")
+        for cell in self.targets:
+            if not self.in_bounds(cell) or obstacles[cell]:
+                raise MapError(f"{self.name}: target {cell} is not a free cell")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols)."""
+        return self.obstacles.shape  # type: ignore[return-value]
+
+    @property
+    def rows(self) -> int:
+        return self.obstacles.shape[0]
+
+    @property
+    def cols(self) -> int:
+        return self.obstacles.shape[1]
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.targets)
+
+    def in_bounds(self, cell: Cell) -> bool:
+        r, c = cell
+        return 0 <= r < self.obstacles.shape[0] and 0 <= c < self.obstacles.shape[1]
+
+    def is_free(self, cell: Cell) -> bool:
+        """True if ``cell`` lies inside the grid and holds no obstacle."""
+        return self.in_bounds(cell) and not self.obstacles[cell]
+
+    @property
+    def free_cells(self) -> list[Cell]:
+        """Free cells in row-major order."""
+        return [(int(r), int(c)) for r, c in np.argwhere(~self.obstacles)]
+
+    def neighbours(self, cell: Cell) -> list[Cell]:
+        """Free 4-connected neighbours of ``cell``, in heading order (+x, +y, -x, -y)."""
+        r, c = cell
+        out = []
+        for dr, dc in zip(HEADING_DROW, HEADING_DCOL):
+            n = (r + dr, c + dc)
+            if self.is_free(n):
+                out.append(n)
+        return out
+
+    def target_index(self, cell: Cell) -> int | None:
+        """Index of the target at ``cell`` in target order, or None."""
+        try:
+            return self.targets.index((int(cell[0]), int(cell[1])))
+        except ValueError:
+            return None
+
+    def cell_to_world(self, cell: Cell) -> tuple[float, float]:
+        """World (x, y) in metres of the centre of ``cell``."""
+        return (self.cell_size * (cell[0] + 0.5), self.cell_size * (cell[1] + 0.5))
+
+    def world_to_cell(self, x: float, y: float) -> Cell:
+        """The cell containing world point (x, y) in metres (it may lie outside the grid)."""
+        return (int(np.floor(x / self.cell_size)), int(np.floor(y / self.cell_size)))
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        """Size of the map in metres along x (rows) and y (cols)."""
+        return (self.rows * self.cell_size, self.cols * self.cell_size)
+
+    def reachable_from(self, cell: Cell) -> set[Cell]:
+        """Free cells connected to ``cell`` through free 4-connected cells (empty if not free)."""
+        if not self.is_free(cell):
+            return set()
+        seen = {cell}
+        queue = deque([cell])
+        while queue:
+            for n in self.neighbours(queue.popleft()):
+                if n not in seen:
+                    seen.add(n)
+                    queue.append(n)
+        return seen
+
+    @property
+    def content_hash(self) -> str:
+        """SHA-256 (hex) of what planning depends on: shape, obstacles, targets and cell size."""
+        h = hashlib.sha256()
+        h.update(f"{self.rows}x{self.cols};{self.cell_size!r};".encode())
+        h.update(np.packbits(self.obstacles).tobytes())
+        h.update(repr(self.targets).encode())
+        return h.hexdigest()
+
+    def to_text(self) -> str:
+        """The map in the file format (header lines included)."""
+        grid = [["#" if o else "." for o in row] for row in self.obstacles]
+        for i, (r, c) in enumerate(self.targets):
+            grid[r][c] = str(i + 1)
+        header = [f"{k}: {v}" for k, v in self.metadata]
+        return "\n".join(header + ["".join(row) for row in grid]) + "\n"
+
+
+def parse_map(text: str, source: str = "<string>", name: str | None = None) -> GridMap:
+    """Parse map text; errors name ``source``, the 1-based line and column.
+
+    The map's name is its ``name:`` header, else ``name``, else ``"map"``.
+
+    Raises:
+        MapError: unknown character, ragged rows, empty map, no target, a duplicated target
+            number, a gap in target numbers, more than MAX_TARGETS targets, a bad header value,
+            or targets that are not all connected to one another through free cells.
+    """
+    lines = text.splitlines()
+    metadata: list[tuple[str, str]] = []
+    header_line: dict[str, int] = {}
+    rows: list[tuple[int, str]] = []  # (line number, row text)
+    for lineno, raw in enumerate(lines, start=1):
+        line = raw.rstrip()
+        if not rows and ":" in line:
+            key, value = line.split(":", 1)
+            metadata.append((key.strip(), value.strip()))
+            header_line[key.strip()] = lineno
+            continue
+        if not line:
+            if rows:
+                # A blank line ends the grid; anything after it is an error below.
+                rows.append((lineno, ""))
+            continue
+        rows.append((lineno, line))
+    while rows and rows[-1][1] == "":
+        rows.pop()
+    if not rows:
+        raise MapError(f"{source}: empty map (no grid lines)")
+
+    meta = dict(metadata)
+    cell_size = 0.5
+    if "cell_size" in meta:
+        lineno = header_line["cell_size"]
+        try:
+            cell_size = float(meta["cell_size"])
+        except ValueError:
+            raise MapError(f"{source}:{lineno}: cell_size must be a number, got {meta['cell_size']!r}") from None
+        if not (cell_size > 0 and np.isfinite(cell_size)):
+            raise MapError(f"{source}:{lineno}: cell_size must be a positive number, got {meta['cell_size']!r}")
+
+    width = len(rows[0][1])
+    obstacles = np.zeros((len(rows), width), dtype=bool)
+    found: dict[int, tuple[Cell, int, int]] = {}
+    for r, (lineno, line) in enumerate(rows):
+        if len(line) != width:
+            raise MapError(
+                f"{source}:{lineno}: ragged row: {len(line)} cells where the first grid row "
+                f"(line {rows[0][0]}) has {width}"
+            )
+        for c, ch in enumerate(line):
+            if ch == "#":
+                obstacles[r, c] = True
+            elif ch == ".":
+                pass
+            elif ch in "123456789":
+                number = int(ch)
+                if number in found:
+                    _, l0, c0 = found[number]
+                    raise MapError(
+                        f"{source}:{lineno}:{c + 1}: target {number} appears twice "
+                        f"(first at line {l0}, column {c0})"
+                    )
+                found[number] = ((r, c), lineno, c + 1)
+            else:
+                raise MapError(
+                    f"{source}:{lineno}:{c + 1}: unknown character {ch!r} "
+                    "(use '#' obstacle, '.' free, '1'..'9' targets)"
+                )
+    if not found:
+        raise MapError(f"{source}: no target (mark targets with '1'..'9')")
+    if len(found) > MAX_TARGETS:
+        _, lineno, col = found[max(found)]
+        raise MapError(
+            f"{source}:{lineno}:{col}: {len(found)} targets, but the state encoding supports "
+            f"at most {MAX_TARGETS}"
+        )
+    for number in range(1, max(found) + 1):
+        if number not in found:
+            raise MapError(f"{source}: target numbers have a gap: {number} is missing below {max(found)}")
+
+    targets = tuple(found[n][0] for n in sorted(found))
+    grid_map = GridMap(
+        obstacles=obstacles,
+        targets=targets,
+        cell_size=cell_size,
+        name=meta.get("name") or name or "map",
+        metadata=tuple(metadata),
+    )
+    reachable = grid_map.reachable_from(targets[0])
+    for number, cell in enumerate(targets, start=1):
+        if cell not in reachable:
+            _, lineno, col = found[number]
+            raise MapError(
+                f"{source}:{lineno}:{col}: target {number} at {cell} is cut off from target 1 "
+                "(no 4-connected path of free cells joins them)"
+            )
+    return grid_map
+
+
+def load_map(path: str | FilePath) -> GridMap:
+    """Load a map file, or a shipped map by name (``"lars_map1"`` -> ``models/maps/lars_map1.txt``)."""
+    p = FilePath(path)
+    if not p.exists() and p.suffix == "" and (MAPS_DIR / f"{p.name}.txt").exists():
+        p = MAPS_DIR / f"{p.name}.txt"
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        shipped = ", ".join(sorted(f.stem for f in MAPS_DIR.glob("*.txt")))
+        raise MapError(f"{path}: no such map file (shipped maps: {shipped})") from None
+    except UnicodeDecodeError as exc:
+        raise MapError(f"{path}: not UTF-8 text ({exc})") from None
+    return parse_map(text, source=str(path), name=p.stem)
