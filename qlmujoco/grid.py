@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 from collections import deque
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -149,7 +150,12 @@ class GridMap:
                     queue.append(n)
         return seen
 
-    @property
+    @cached_property
+    def target_region(self) -> frozenset[Cell]:
+        """Free cells joined to the targets by free 4-connected cells (computed once)."""
+        return frozenset(self.reachable_from(self.targets[0]))
+
+    @cached_property
     def content_hash(self) -> str:
         """SHA-256 (hex) of what planning depends on: shape, obstacles, targets and cell size."""
         h = hashlib.sha256()

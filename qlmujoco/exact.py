@@ -1,0 +1,105 @@
+"""Exact solutions of the multi-goal MDP: the minimum-cost path and value iteration.
+
+`optimal_actions` runs Dijkstra's algorithm over the MDP's own state graph (cell, heading, visited
+set), with the costs the reward encodes: a forward move costs ``-step``, a turn
+``-(step + turn)``. Every target's reward is collected exactly once on any complete path, so
+minimising this cost maximises the undiscounted return: visiting order and turns are optimised
+together. This is the comparison the dissertation's section 4.1 asks for (Dijkstra combined with a
+travelling-salesman solver), solved exactly because the product graph is small (10,240 states on
+a 16 x 10 map with 4 targets).
+
+`value_iteration` computes the optimal discounted Q-function of the same tables, the fixed point
+Q-learning converges to.
+
+References:
+    Dijkstra (1959), "A note on two problems in connexion with graphs".
+    Bellman (1957), "Dynamic Programming"; Sutton and Barto (2018), "Reinforcement Learning:
+    An Introduction", 2nd ed., section 4.4 (value iteration).
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numba
+import numpy as np
+
+from .mdp import MDP
+
+
+@numba.njit(cache=True)
+def _optimal_actions(next_state, collision, terminal, s0, forward_cost, turn_cost):
+    """Dijkstra from ``s0`` to the nearest terminal state. Returns (actions, cost); actions is
+    empty and cost inf when no terminal state is reachable."""
+    n = next_state.shape[0]
+    dist = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    parent_action = np.zeros(n, dtype=np.int8)
+    dist[s0] = 0.0
+    heap = [(0.0, np.int64(s0))]
+    goal = -1
+    while len(heap) > 0:
+        d, s = heapq.heappop(heap)
+        if d > dist[s]:
+            continue
+        if terminal[s]:
+            goal = s
+            break
+        for a in range(3):
+            if collision[s, a]:
+                continue
+            s2 = next_state[s, a]
+            d2 = d + (forward_cost if a == 0 else turn_cost)
+            if d2 < dist[s2]:
+                dist[s2] = d2
+                parent[s2] = s
+                parent_action[s2] = a
+                heapq.heappush(heap, (d2, np.int64(s2)))
+    if goal < 0:
+        return np.empty(0, dtype=np.int8), np.inf
+    count = 0
+    s = goal
+    while s != s0:
+        s = parent[s]
+        count += 1
+    actions = np.empty(count, dtype=np.int8)
+    s = goal
+    for i in range(count - 1, -1, -1):
+        actions[i] = parent_action[s]
+        s = parent[s]
+    return actions, dist[goal]
+
+
+def optimal_actions(mdp: MDP, s0: int) -> tuple[np.ndarray, float]:
+    """Minimum-cost action sequence from state ``s0`` that visits every target.
+
+    Returns:
+        (actions int8 (n,), cost); cost is inf and actions empty when no such path exists.
+    """
+    if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
+        raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
+    return _optimal_actions(
+        mdp.next_state, mdp.collision, mdp.terminal, int(s0), mdp.weights.forward_cost, mdp.weights.turn_cost
+    )
+
+
+def value_iteration(mdp: MDP, gamma: float = 0.99, tol: float = 1e-9, max_iterations: int = 100_000) -> np.ndarray:
+    """Optimal Q-function of ``mdp`` with discount ``gamma``: float64 (S, 3).
+
+    Terminal states have value 0. Iterates the Bellman optimality operator until the largest
+    change is below ``tol``.
+
+    Raises:
+        RuntimeError: no convergence within ``max_iterations``.
+    """
+    live = ~mdp.terminal[mdp.next_state]
+    v = np.zeros(mdp.n_states)
+    for _ in range(max_iterations):
+        q = mdp.reward + gamma * np.where(live, v[mdp.next_state], 0.0)
+        v_new = q.max(axis=1)
+        v_new[mdp.terminal] = 0.0
+        if np.max(np.abs(v_new - v)) < tol:
+            q[mdp.terminal] = 0.0
+            return q
+        v = v_new
+    raise RuntimeError(f"value iteration did not converge to {tol} in {max_iterations} iterations")

@@ -1,0 +1,195 @@
+"""Multi-target planners. Every one takes a start `Pose` and returns a `Path`.
+
+* ``ql``: greedy rollout of a trained Q-table (dissertation 2.2.2).
+* ``dijkstra``, ``astar``, ``bfs``: the dissertation's greedy baselines: from the current cell go
+  to the unvisited target nearest in straight-line distance (ties: lower target number), along a
+  shortest 4-connected path found by that search, and repeat. A target crossed on the way counts
+  as visited, as it does in the MDP. The path is executed from the start pose: the robot turns in
+  place (the shorter way; a reversal is two left turns) before each move, so the initial rotation
+  is part of the path.
+* ``optimal``: the exact minimum of the cost the reward encodes (`exact.optimal_actions`).
+
+`planners_for` prepares all of them for one map, so that planning time excludes table loading and
+graph building.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numba
+import numpy as np
+
+from .exact import optimal_actions
+from .grid import GridMap
+from .mdp import MDP, N_HEADINGS
+from .path import Path, Pose
+from .qlearning import ROLLOUT_COLLISION, ROLLOUT_OK, ROLLOUT_REASONS, greedy_rollout
+from .search import DCOL, DROW, SEARCHES, shortest_path
+
+Planner = Callable[[Pose], Path]
+PLANNER_NAMES = ("ql", "dijkstra", "astar", "bfs", "optimal")
+DISPLAY_NAMES = {"ql": "QL", "dijkstra": "Dijkstra", "astar": "A*", "bfs": "BFS", "optimal": "Optimal"}
+
+
+def _cut_off(grid_map: GridMap, start: Pose) -> str | None:
+    if not grid_map.is_free(start.cell):
+        raise ValueError(f"start cell {start.cell} is not a free cell of {grid_map.name}")
+    if start.heading not in range(N_HEADINGS):
+        raise ValueError(f"start heading must be 0..3, got {start.heading}")
+    if start.cell not in grid_map.target_region:
+        return f"start cell {start.cell} is cut off from the targets"
+    return None
+
+
+def _failed(planner: str, start: Pose, reason: str) -> Path:
+    poses = np.array([[start.row, start.col, start.heading]], dtype=np.int64)
+    return Path(planner, start, np.empty(0, dtype=np.int8), poses, 0, 0, reason)
+
+
+@numba.njit(cache=True)
+def _poses_of_states(states, n_masks, cols):
+    """(row, col, heading) of each dense state index."""
+    poses = np.empty((states.shape[0], 3), dtype=np.int64)
+    for i in range(states.shape[0]):
+        cell_heading = states[i] // n_masks
+        poses[i, 0] = cell_heading // N_HEADINGS // cols
+        poses[i, 1] = cell_heading // N_HEADINGS % cols
+        poses[i, 2] = cell_heading % N_HEADINGS
+    return poses
+
+
+def _path_from_states(mdp: MDP, planner: str, start: Pose, actions, states, collisions, failure) -> Path:
+    poses = _poses_of_states(states, mdp.n_masks, mdp.grid_map.cols)
+    return Path(planner, start, actions, poses, int(states[-1]) % mdp.n_masks, collisions, failure)
+
+
+def plan_ql(mdp: MDP, q: np.ndarray, start: Pose, max_steps: int = 200) -> Path:
+    """Greedy rollout of ``q`` from ``start``; fails cleanly if the policy collides, cycles or
+    runs past ``max_steps``."""
+    reason = _cut_off(mdp.grid_map, start)
+    if reason:
+        return _failed("ql", start, reason)
+    states = np.empty(max_steps + 1, dtype=np.int64)
+    actions = np.empty(max_steps, dtype=np.int8)
+    s0 = mdp.start_state(start.row, start.col, start.heading)
+    n, status = greedy_rollout(mdp.next_state, mdp.collision, mdp.terminal, q, s0, max_steps, states, actions)
+    failure = None if status == ROLLOUT_OK else ROLLOUT_REASONS[status]
+    collisions = int(status == ROLLOUT_COLLISION)
+    return _path_from_states(mdp, "ql", start, actions[:n].copy(), states[: n + 1], collisions, failure)
+
+
+@numba.njit(cache=True)
+def _greedy_tour(method, obstacles, targets, start_r, start_c):
+    """Cells of the greedy nearest-target tour from (start_r, start_c), start included.
+    Returns (cells (n, 2), ok)."""
+    k = targets.shape[0]
+    visited = np.zeros(k, dtype=np.bool_)
+    chunks = [np.array([[start_r, start_c]], dtype=np.int64)]
+    r, c = start_r, start_c
+    for i in range(k):
+        if targets[i, 0] == r and targets[i, 1] == c:
+            visited[i] = True
+    while not visited.all():
+        best, best_d = -1, np.inf
+        for i in range(k):
+            if not visited[i]:
+                d = (targets[i, 0] - r) ** 2 + (targets[i, 1] - c) ** 2
+                if d < best_d:
+                    best, best_d = i, d
+        leg = shortest_path(method, obstacles, r, c, targets[best, 0], targets[best, 1])
+        if leg.shape[0] == 0:
+            return np.empty((0, 2), dtype=np.int64), False
+        for j in range(1, leg.shape[0]):
+            for i in range(k):
+                if targets[i, 0] == leg[j, 0] and targets[i, 1] == leg[j, 1]:
+                    visited[i] = True
+        chunks.append(leg[1:])
+        r, c = targets[best, 0], targets[best, 1]
+    n = 0
+    for ch in chunks:
+        n += ch.shape[0]
+    out = np.empty((n, 2), dtype=np.int64)
+    n = 0
+    for ch in chunks:
+        out[n : n + ch.shape[0]] = ch
+        n += ch.shape[0]
+    return out, True
+
+
+@numba.njit(cache=True)
+def _drive_cells(cells, heading):
+    """Actions and poses that drive through consecutive 4-connected ``cells`` from ``heading``,
+    turning in place before each move (left for +90 and 180 degrees, right for -90)."""
+    n = cells.shape[0]
+    actions = np.empty(3 * n, dtype=np.int8)
+    poses = np.empty((3 * n + 1, 3), dtype=np.int64)
+    poses[0, 0], poses[0, 1], poses[0, 2] = cells[0, 0], cells[0, 1], heading
+    m = 0
+    h = heading
+    for j in range(1, n):
+        dr, dc = cells[j, 0] - cells[j - 1, 0], cells[j, 1] - cells[j - 1, 1]
+        want = 0
+        for k in range(4):
+            if DROW[k] == dr and DCOL[k] == dc:
+                want = k
+        diff = (want - h) % 4
+        turns = 1 if diff == 1 else (2 if diff == 2 else (1 if diff == 3 else 0))
+        for _ in range(turns):
+            if diff == 3:
+                actions[m] = 2
+                h = (h + 3) % 4
+            else:
+                actions[m] = 1
+                h = (h + 1) % 4
+            m += 1
+            poses[m, 0], poses[m, 1], poses[m, 2] = cells[j - 1, 0], cells[j - 1, 1], h
+        actions[m] = 0
+        m += 1
+        poses[m, 0], poses[m, 1], poses[m, 2] = cells[j, 0], cells[j, 1], h
+    return actions[:m].copy(), poses[: m + 1].copy()
+
+
+def plan_greedy(grid_map: GridMap, start: Pose, search: str = "dijkstra") -> Path:
+    """The greedy nearest-target baseline, legs found by ``search`` (``dijkstra``, ``astar``, ``bfs``)."""
+    if search not in SEARCHES:
+        raise ValueError(f"unknown search {search!r}; choose from {sorted(SEARCHES)}")
+    reason = _cut_off(grid_map, start)
+    if reason:
+        return _failed(search, start, reason)
+    targets = np.asarray(grid_map.targets, dtype=np.int64)
+    cells, ok = _greedy_tour(SEARCHES[search], grid_map.obstacles, targets, start.row, start.col)
+    if not ok:
+        return _failed(search, start, "a target cannot be reached")
+    actions, poses = _drive_cells(cells, start.heading)
+    return Path(search, start, actions, poses, (1 << grid_map.n_targets) - 1, 0, None)
+
+
+def plan_optimal(mdp: MDP, start: Pose) -> Path:
+    """The minimum-cost path from ``start`` under the MDP's reward weights."""
+    reason = _cut_off(mdp.grid_map, start)
+    if reason:
+        return _failed("optimal", start, reason)
+    s0 = mdp.start_state(start.row, start.col, start.heading)
+    actions, cost = optimal_actions(mdp, s0)
+    if not np.isfinite(cost):
+        return _failed("optimal", start, "no path visits every target")
+    states = np.empty(len(actions) + 1, dtype=np.int64)
+    states[0] = s0
+    for i, a in enumerate(actions):
+        states[i + 1] = mdp.next_state[states[i], a]
+    return _path_from_states(mdp, "optimal", start, actions, states, 0, None)
+
+
+def planners_for(mdp: MDP, q: np.ndarray | None = None, max_steps: int = 200) -> dict[str, Planner]:
+    """Every planner prepared for ``mdp`` (``ql`` only when a Q-table ``q`` is given), keyed by
+    name in `PLANNER_NAMES` order."""
+    out: dict[str, Planner] = {}
+    if q is not None:
+        if q.shape != (mdp.n_states, 3):
+            raise ValueError(f"Q-table shape {q.shape} does not match the MDP's {(mdp.n_states, 3)}")
+        out["ql"] = lambda start: plan_ql(mdp, q, start, max_steps)
+    for search in ("dijkstra", "astar", "bfs"):
+        out[search] = lambda start, search=search: plan_greedy(mdp.grid_map, start, search)
+    out["optimal"] = lambda start: plan_optimal(mdp, start)
+    return out

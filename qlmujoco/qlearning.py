@@ -1,0 +1,359 @@
+"""Tabular Q-learning for the multi-goal MDP (dissertation Algorithms 1 and 2).
+
+Update (eq. 2.4 / 2.5)::
+
+    Q(s, a) <- Q(s, a) + alpha * (r + gamma * max_a' Q(s', a') - Q(s, a))
+
+with epsilon-greedy action choice, epsilon falling linearly from 1.0 to 0.1 over the episode
+budget (eq. 2.3 / 2.7), and exploring starts. Two schedules:
+
+* ``lars2023`` (Algorithm 2): 50,000 episodes; every 5,000 episodes the set of start states
+  that have not converged is recomputed (a state has converged when the greedy rollout from it
+  visits every target without collision within the step cap) and the following episodes start
+  from that set, uniformly, until the next check; from a random state when the set is empty.
+* ``cba2022`` (Algorithm 1): 80,000 episodes, a random start every episode.
+
+"Random state" means uniform over the MDP's valid, non-terminal states (any free cell, heading and
+visited set consistent with the cell). The training loop is compiled with numba; its random numbers
+come from a seeded splitmix64 generator inside the loop, so the same seed gives a bit-identical
+Q-table on every machine.
+
+Reference: Watkins and Dayan (1992), "Q-learning", Machine Learning 8, 279-292.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path as FilePath
+
+import numba
+import numpy as np
+
+from .files import atomic_output
+from .mdp import MDP, N_ACTIONS, RewardWeights
+
+ROLLOUT_OK, ROLLOUT_COLLISION, ROLLOUT_CYCLE, ROLLOUT_STEP_CAP = 0, 1, 2, 3
+ROLLOUT_REASONS = {
+    ROLLOUT_COLLISION: "the greedy policy collides",
+    ROLLOUT_CYCLE: "the greedy policy cycles",
+    ROLLOUT_STEP_CAP: "step cap reached before every target was visited",
+}
+
+
+@dataclass(frozen=True)
+class QLearningConfig:
+    """Hyper-parameters of one training run.
+
+    Attributes:
+        episodes: episode budget.
+        alpha: learning rate.
+        gamma: discount factor.
+        epsilon_start, epsilon_end: epsilon at the first episode and (linearly) after the last.
+        check_every: episodes between convergence checks (``lars2023`` exploring starts), or
+            None for a random start every episode (``cba2022``).
+        max_steps: step cap of a training episode and of a greedy rollout.
+    """
+
+    episodes: int = 50_000
+    alpha: float = 0.1
+    gamma: float = 0.99
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.1
+    check_every: int | None = 5_000
+    max_steps: int = 200
+
+    def __post_init__(self) -> None:
+        checks = {
+            "episodes": self.episodes >= 1,
+            "alpha": 0 < self.alpha <= 1,
+            "gamma": 0 <= self.gamma <= 1,
+            "epsilon_start": 0 <= self.epsilon_start <= 1,
+            "epsilon_end": 0 <= self.epsilon_end <= 1,
+            "check_every": self.check_every is None or self.check_every >= 1,
+            "max_steps": self.max_steps >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"QLearningConfig.{name} out of range: {getattr(self, name)!r}")
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "QLearningConfig":
+        """``"lars2023"`` or ``"cba2022"``, with any field overridden by keyword."""
+        try:
+            return replace(SCHEDULES[name], **overrides)
+        except KeyError:
+            raise ValueError(f"unknown schedule {name!r}; choose from {sorted(SCHEDULES)}") from None
+
+
+SCHEDULES = {
+    "lars2023": QLearningConfig(episodes=50_000, check_every=5_000),
+    "cba2022": QLearningConfig(episodes=80_000, check_every=None),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class TrainingResult:
+    """A trained Q-table with how it was made.
+
+    Attributes:
+        q: float64 (S, 3), the Q-table over the MDP's dense state index.
+        returns: float64 (episodes,), undiscounted return of each training episode.
+        checks: (episode, not-converged start states) at each convergence check.
+        config: the hyper-parameters.
+        weights: the reward weights.
+        map_hash: `GridMap.content_hash` of the map it was trained on.
+        map_name: the map's name.
+        seed: the seed.
+        version: qlmujoco version that trained it.
+    """
+
+    q: np.ndarray
+    returns: np.ndarray
+    checks: tuple[tuple[int, int], ...]
+    config: QLearningConfig
+    weights: RewardWeights
+    map_hash: str
+    map_name: str
+    seed: int
+    version: str = field(default="")
+
+    def metadata(self) -> dict:
+        return {
+            "map_hash": self.map_hash,
+            "map_name": self.map_name,
+            "weights": self.weights.to_dict(),
+            "config": asdict(self.config),
+            "seed": self.seed,
+            "version": self.version,
+            "checks": [list(c) for c in self.checks],
+        }
+
+
+# ----------------------------------------------------------------------------------------------
+# Compiled kernels
+
+
+@numba.njit(cache=True, inline="always")
+def _next_random(rng: np.ndarray) -> float:
+    """Uniform float in [0, 1) from a splitmix64 stream whose state is ``rng[0]``."""
+    rng[0] += np.uint64(0x9E3779B97F4A7C15)
+    z = rng[0]
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _greedy_action(q: np.ndarray, s: int) -> int:
+    best = 0
+    for a in range(1, q.shape[1]):
+        if q[s, a] > q[s, best]:
+            best = a
+    return best
+
+
+@numba.njit(cache=True)
+def greedy_rollout(next_state, collision, terminal, q, s0, max_steps, states, actions):
+    """Follow the greedy policy of ``q`` from state ``s0``.
+
+    Writes the visited states into ``states`` (``states[0] = s0``) and the actions into
+    ``actions``; both need room for ``max_steps + 1`` and ``max_steps`` entries.
+
+    Returns:
+        (number of actions taken, status): ROLLOUT_OK when a terminal state is reached,
+        ROLLOUT_COLLISION, ROLLOUT_CYCLE (a state repeats: a deterministic policy would loop
+        forever) or ROLLOUT_STEP_CAP.
+    """
+    s = s0
+    states[0] = s
+    for n in range(max_steps):
+        if terminal[s]:
+            return n, ROLLOUT_OK
+        a = _greedy_action(q, s)
+        actions[n] = a
+        if collision[s, a]:
+            states[n + 1] = s
+            return n + 1, ROLLOUT_COLLISION
+        s = next_state[s, a]
+        states[n + 1] = s
+        for i in range(n + 1):
+            if states[i] == s:
+                return n + 1, ROLLOUT_CYCLE
+    if terminal[s]:
+        return max_steps, ROLLOUT_OK
+    return max_steps, ROLLOUT_STEP_CAP
+
+
+@numba.njit(cache=True)
+def _not_converged(next_state, collision, terminal, q, candidates, max_steps):
+    """Candidate start states whose greedy rollout fails."""
+    states = np.empty(max_steps + 1, dtype=np.int64)
+    actions = np.empty(max_steps, dtype=np.int8)
+    keep = np.zeros(candidates.shape[0], dtype=np.bool_)
+    for i in range(candidates.shape[0]):
+        _, status = greedy_rollout(next_state, collision, terminal, q, candidates[i], max_steps, states, actions)
+        keep[i] = status != ROLLOUT_OK
+    return candidates[keep]
+
+
+@numba.njit(cache=True)
+def _run_episodes(
+    next_state, reward, terminal, q, first, last, episodes, alpha, gamma,
+    eps_start, eps_end, max_steps, random_starts, forced_starts, rng, returns,
+):
+    """Episodes ``first`` .. ``last - 1`` of an ``episodes``-long budget, updating ``q`` in place.
+
+    Each episode starts from a uniformly drawn entry of ``forced_starts`` when it is non-empty,
+    else of ``random_starts``.
+    """
+    n_actions = q.shape[1]
+    for episode in range(first, last):
+        epsilon = eps_start - (eps_start - eps_end) * episode / episodes
+        pool = forced_starts if forced_starts.shape[0] > 0 else random_starts
+        s = pool[int(_next_random(rng) * pool.shape[0])]
+        total = 0.0
+        for _ in range(max_steps):
+            if _next_random(rng) < epsilon:
+                a = int(_next_random(rng) * n_actions)
+            else:
+                a = _greedy_action(q, s)
+            s2 = next_state[s, a]
+            r = reward[s, a]
+            future = 0.0
+            if not terminal[s2]:
+                future = q[s2, 0]
+                for b in range(1, n_actions):
+                    if q[s2, b] > future:
+                        future = q[s2, b]
+            q[s, a] += alpha * (r + gamma * future - q[s, a])
+            total += r
+            s = s2
+            if terminal[s]:
+                break
+        returns[episode] = total
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def training_starts(mdp: MDP) -> np.ndarray:
+    """The exploring-starts set: every valid, non-terminal state, int64."""
+    return np.flatnonzero(mdp.valid & ~mdp.terminal).astype(np.int64)
+
+
+def not_converged(mdp: MDP, q: np.ndarray, candidates: np.ndarray, max_steps: int) -> np.ndarray:
+    """The states of ``candidates`` from which the greedy policy of ``q`` fails within ``max_steps``."""
+    return _not_converged(
+        mdp.next_state, mdp.collision, mdp.terminal, q, np.asarray(candidates, dtype=np.int64), max_steps
+    )
+
+
+def train(mdp: MDP, config: QLearningConfig | str = "lars2023", seed: int = 0, progress=None) -> TrainingResult:
+    """Train a Q-table on ``mdp`` with ``config`` (a `QLearningConfig` or a schedule name).
+
+    Args:
+        progress: optional callable ``progress(episodes_done)`` called after each block of
+            episodes (between convergence checks, or every 5,000 episodes).
+
+    Returns:
+        A `TrainingResult`; the same ``mdp``, ``config`` and ``seed`` give a bit-identical table.
+    """
+    from . import __version__
+
+    if isinstance(config, str):
+        config = QLearningConfig.preset(config)
+    if seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    q = np.zeros((mdp.n_states, N_ACTIONS), dtype=np.float64)
+    returns = np.zeros(config.episodes, dtype=np.float64)
+    rng = np.array([seed], dtype=np.uint64)
+    random_starts = training_starts(mdp)
+    forced = np.empty(0, dtype=np.int64)
+    block = config.check_every or 5_000
+    checks: list[tuple[int, int]] = []
+    first = 0
+    while first < config.episodes:
+        last = min(first + block, config.episodes)
+        _run_episodes(
+            mdp.next_state, mdp.reward, mdp.terminal, q, first, last, config.episodes,
+            config.alpha, config.gamma, config.epsilon_start, config.epsilon_end,
+            config.max_steps, random_starts, forced if config.check_every else random_starts[:0],
+            rng, returns,
+        )
+        first = last
+        if config.check_every and first < config.episodes:
+            forced = not_converged(mdp, q, random_starts, config.max_steps)
+            checks.append((first, int(forced.shape[0])))
+        if progress is not None:
+            progress(first)
+    return TrainingResult(
+        q=q,
+        returns=returns,
+        checks=tuple(checks),
+        config=config,
+        weights=mdp.weights,
+        map_hash=mdp.grid_map.content_hash,
+        map_name=mdp.grid_map.name,
+        seed=seed,
+        version=__version__,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Saving and loading
+
+
+class TableMismatchError(ValueError):
+    """A saved Q-table was loaded against a map or weights it was not trained for."""
+
+
+def save_table(result: TrainingResult, path: str | os.PathLike) -> FilePath:
+    """Write ``result`` to ``path`` (``.npz``: the table, the returns and JSON metadata).
+
+    The file is written under a temporary name in the same folder and renamed into place.
+    Give ``path`` the suffix ``.npz``.
+    """
+    path = FilePath(path)
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, q=result.q, returns=result.returns, metadata=np.array(json.dumps(result.metadata())))
+    return path
+
+
+def load_table(path: str | os.PathLike, mdp: MDP) -> TrainingResult:
+    """Load a table saved by `save_table` for use on ``mdp``.
+
+    Raises:
+        TableMismatchError: the table was trained on another map, with other reward weights,
+            or has another shape; the message says what differs.
+    """
+    path = FilePath(path)
+    with np.load(path, allow_pickle=False) as data:
+        q = data["q"]
+        returns = data["returns"]
+        meta = json.loads(str(data["metadata"]))
+    problems = []
+    if meta["map_hash"] != mdp.grid_map.content_hash:
+        problems.append(
+            f"map: table trained on {meta['map_name']!r} (hash {meta['map_hash'][:12]}), "
+            f"loading for {mdp.grid_map.name!r} (hash {mdp.grid_map.content_hash[:12]})"
+        )
+    if meta["weights"] != mdp.weights.to_dict():
+        problems.append(f"reward weights: table {meta['weights']}, MDP {mdp.weights.to_dict()}")
+    if q.shape != (mdp.n_states, N_ACTIONS):
+        problems.append(f"shape: table {q.shape}, MDP {(mdp.n_states, N_ACTIONS)}")
+    if problems:
+        raise TableMismatchError(f"{path}: " + "; ".join(problems))
+    return TrainingResult(
+        q=q,
+        returns=returns,
+        checks=tuple(tuple(c) for c in meta["checks"]),
+        config=QLearningConfig(**meta["config"]),
+        weights=RewardWeights(**meta["weights"]),
+        map_hash=meta["map_hash"],
+        map_name=meta["map_name"],
+        seed=meta["seed"],
+        version=meta["version"],
+    )

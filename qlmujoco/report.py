@@ -1,0 +1,176 @@
+"""Reports: result tables as text, CSV and JSON, and the figures (training curve, paths on the map).
+
+Every file is written under a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from typing import Sequence
+
+import numpy as np
+
+from .files import atomic_output, write_text
+from .grid import GridMap
+from .path import Path
+
+# Published values (mean, sd) of dissertation Tables 1 to 3, as printed.
+PUBLISHED = {
+    "lars_map1": {
+        "ql": {"path_length_m": (13.65, 1.32), "turns": (5.65, 0.99), "planning_time_ms": (0.15, 0.02), "success_rate": 1.0},
+        "dijkstra": {"path_length_m": (14.19, 1.15), "turns": (9.65, 1.89), "planning_time_ms": (0.41, 0.07), "success_rate": 1.0},
+        "astar": {"path_length_m": (14.90, 1.15), "turns": (9.63, 2.46), "planning_time_ms": (1.16, 0.59), "success_rate": 1.0},
+        "bfs": {"path_length_m": (14.90, 1.15), "turns": (9.28, 1.58), "planning_time_ms": (0.17, 0.02), "success_rate": 1.0},
+    },
+    "lars_map2": {
+        "ql": {"path_length_m": (15.04, 1.36), "turns": (6.09, 1.28), "planning_time_ms": (0.17, 0.02), "success_rate": 1.0},
+        "dijkstra": {"path_length_m": (15.44, 1.35), "turns": (9.19, 1.58), "planning_time_ms": (0.43, 0.04), "success_rate": 1.0},
+        "astar": {"path_length_m": (15.44, 1.35), "turns": (8.65, 1.75), "planning_time_ms": (1.16, 0.21), "success_rate": 1.0},
+        "bfs": {"path_length_m": (15.44, 1.35), "turns": (8.80, 1.85), "planning_time_ms": (0.19, 0.03), "success_rate": 1.0},
+    },
+    "cba_library": {
+        "ql": {"path_length_m": (15.18, 1.54), "turns": (7.67, 1.00), "planning_time_ms": (0.86, 0.07), "success_rate": 1.0},
+        "dijkstra": {"path_length_m": (13.63, 1.08), "turns": (9.25, 1.47), "planning_time_ms": (2.08, 0.04), "success_rate": 1.0},
+    },
+}
+
+
+def write_csv(path: str | os.PathLike, rows: Sequence[dict], fields: Sequence[str] | None = None) -> None:
+    """Write ``rows`` (dicts) as CSV with a header; columns ``fields`` (default: the first row's keys)."""
+    fields = list(fields or (rows[0].keys() if rows else []))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(path, buf.getvalue())
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return _json_safe(value.item())
+    return value
+
+
+def write_json(path: str | os.PathLike, data) -> None:
+    """Write ``data`` as indented JSON (NaN and inf become null)."""
+    write_text(path, json.dumps(_json_safe(data), indent=2) + "\n")
+
+
+def _pm(mean, sd, digits=2) -> str:
+    if mean is None or (isinstance(mean, float) and math.isnan(mean)):
+        return "-"
+    return f"{mean:.{digits}f} ± {sd:.{digits}f}"
+
+
+def format_table(records: Sequence[dict], map_name: str, display: dict[str, str], note: str = "") -> str:
+    """A text table laid out like the dissertation's Table 2, ours beside the published values.
+
+    ``records`` are summary records with the fields of ``summary.json``.
+    """
+    published = PUBLISHED.get(map_name, {})
+    head = (
+        f"{'Path':<9} {'Length (m)':>14} {'Turns':>13} {'Turns>1st':>13} {'Time (ms)':>15} {'Success %':>9}"
+        f" | {'pub. Length':>14} {'pub. Turns':>13} {'pub. Time':>13} {'pub. %':>7}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in records:
+        p = published.get(r["planner"], {})
+        pub = (
+            f"{_pm(*p['path_length_m']):>14} {_pm(*p['turns']):>13} {_pm(*p['planning_time_ms']):>13} "
+            f"{100 * p['success_rate']:>7.2f}"
+            if p
+            else f"{'-':>14} {'-':>13} {'-':>13} {'-':>7}"
+        )
+        lines.append(
+            f"{display.get(r['planner'], r['planner']):<9} {_pm(r['path_length_m'], r['path_length_m_sd']):>14} "
+            f"{_pm(r['turns'], r['turns_sd']):>13} "
+            f"{_pm(r['turns_after_first_move'], r['turns_after_first_move_sd']):>13} "
+            f"{_pm(r['planning_time_ms'], r['planning_time_ms_sd'], 4):>15} {100 * r['success_rate']:>9.2f} | {pub}"
+        )
+    if note:
+        lines.append(note)
+    return "\n".join(lines)
+
+
+def plot_training_curve(path: str | os.PathLike, returns: np.ndarray, checks: Sequence[int] = (), window: int = 500, title: str = "") -> None:
+    """Mean episode return over seeds (moving average over ``window`` episodes) with the band
+    between the lowest and highest seed, and dashed lines at the convergence checks.
+
+    ``returns`` is float (seeds, episodes).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    returns = np.atleast_2d(returns)
+    kernel = np.ones(window) / window
+    smooth = np.array([np.convolve(r, kernel, mode="valid") for r in returns])
+    x = np.arange(smooth.shape[1]) + window
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    ax.fill_between(x, smooth.min(axis=0), smooth.max(axis=0), alpha=0.3, label=f"min-max over {len(returns)} seeds")
+    ax.plot(x, smooth.mean(axis=0), lw=1.5, label=f"mean ({window}-episode moving average)")
+    for i, c in enumerate(checks):
+        ax.axvline(c, color="grey", ls="--", lw=0.6, label="convergence check" if i == 0 else None)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("episode return")
+    ax.set_title(title)
+    ax.legend(loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def plot_paths(path: str | os.PathLike, grid_map: GridMap, paths: dict[str, Path], display: dict[str, str], title: str = "") -> None:
+    """Draw each planner's path on the map, one panel per planner (like dissertation Figure 11).
+
+    Rows (+x) run down the page and columns (+y) to the right, as in the map file.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(paths)
+    fig, axes = plt.subplots(1, n, figsize=(2.6 * n, 4.4), dpi=120, squeeze=False)
+    for ax, (name, p) in zip(axes[0], paths.items()):
+        ax.imshow(grid_map.obstacles, cmap="Greys", vmin=0, vmax=1.4, origin="upper",
+                  extent=(-0.5, grid_map.cols - 0.5, grid_map.rows - 0.5, -0.5))
+        for i, (r, c) in enumerate(grid_map.targets):
+            ax.add_patch(plt.Rectangle((c - 0.5, r - 0.5), 1, 1, color="tab:green", alpha=0.6))
+            ax.text(c, r, str(i + 1), ha="center", va="center", fontsize=8, color="white", weight="bold")
+        cells = np.array(p.cells())
+        ax.plot(cells[:, 1], cells[:, 0], "-", color="tab:blue", lw=2)
+        s = p.start
+        dr, dc = [(1, 0), (0, 1), (-1, 0), (0, -1)][s.heading]
+        ax.annotate("", xy=(s.col + 0.45 * dc, s.row + 0.45 * dr), xytext=(s.col, s.row),
+                    arrowprops=dict(arrowstyle="-|>", color="tab:red", lw=1.5))
+        ax.plot([s.col], [s.row], "o", color="tab:red", ms=4)
+        from .metrics import count_turns
+
+        turns, _ = count_turns(s.heading, p.move_headings())
+        status = "" if p.success else " (failed)"
+        ax.set_title(f"{display.get(name, name)}{status}\n{p.forward_moves * grid_map.cell_size:.1f} m, {turns} turns", fontsize=9)
+        ax.set_xticks(range(grid_map.cols))
+        ax.set_yticks(range(grid_map.rows))
+        ax.tick_params(labelsize=5)
+        ax.set_xlim(-0.5, grid_map.cols - 0.5)
+        ax.set_ylim(grid_map.rows - 0.5, -0.5)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

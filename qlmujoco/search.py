@@ -1,0 +1,144 @@
+"""Shortest 4-connected paths between two cells of an occupancy grid: BFS, Dijkstra and A*.
+
+Every move costs one cell. Neighbours are expanded in heading order (+x, +y, -x, -y), so ties are
+broken the same way by all three. Each search is compiled with numba and returns the cells of the
+path from ``start`` to ``goal`` inclusive, as an int64 array (n, 2), empty when the goal cannot be
+reached.
+
+References:
+    Moore (1959), "The shortest path through a maze" (breadth-first search).
+    Dijkstra (1959), "A note on two problems in connexion with graphs".
+    Hart, Nilsson and Raphael (1968), "A formal basis for the heuristic determination of minimum
+    cost paths" (A*).
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numba
+import numpy as np
+
+DROW = np.array([1, 0, -1, 0], dtype=np.int64)
+DCOL = np.array([0, 1, 0, -1], dtype=np.int64)
+
+BFS, DIJKSTRA, ASTAR = 0, 1, 2
+SEARCHES = {"bfs": BFS, "dijkstra": DIJKSTRA, "astar": ASTAR}
+
+
+@numba.njit(cache=True)
+def _walk_back(parent, cols, start_id, goal_id):
+    n = 1
+    node = goal_id
+    while node != start_id:
+        node = parent[node]
+        n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    node = goal_id
+    for i in range(n - 1, -1, -1):
+        out[i, 0] = node // cols
+        out[i, 1] = node % cols
+        if i > 0:
+            node = parent[node]
+    return out
+
+
+@numba.njit(cache=True)
+def bfs(obstacles, start_r, start_c, goal_r, goal_c):
+    """Breadth-first search: the first time the goal is dequeued, the path is shortest."""
+    rows, cols = obstacles.shape
+    parent = np.full(rows * cols, -1, dtype=np.int64)
+    queue = np.empty(rows * cols, dtype=np.int64)
+    start_id, goal_id = start_r * cols + start_c, goal_r * cols + goal_c
+    parent[start_id] = start_id
+    queue[0] = start_id
+    head, tail = 0, 1
+    while head < tail:
+        node = queue[head]
+        head += 1
+        if node == goal_id:
+            return _walk_back(parent, cols, start_id, goal_id)
+        r, c = node // cols, node % cols
+        for k in range(4):
+            r2, c2 = r + DROW[k], c + DCOL[k]
+            if 0 <= r2 < rows and 0 <= c2 < cols and not obstacles[r2, c2]:
+                nxt = r2 * cols + c2
+                if parent[nxt] == -1:
+                    parent[nxt] = node
+                    queue[tail] = nxt
+                    tail += 1
+    return np.empty((0, 2), dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def dijkstra(obstacles, start_r, start_c, goal_r, goal_c):
+    """Dijkstra's algorithm with a binary heap and lazy deletion, unit edge costs."""
+    rows, cols = obstacles.shape
+    dist = np.full(rows * cols, np.inf)
+    parent = np.full(rows * cols, -1, dtype=np.int64)
+    start_id, goal_id = start_r * cols + start_c, goal_r * cols + goal_c
+    dist[start_id] = 0.0
+    parent[start_id] = start_id
+    heap = [(0.0, start_id)]
+    while len(heap) > 0:
+        d, node = heapq.heappop(heap)
+        if d > dist[node]:
+            continue
+        if node == goal_id:
+            return _walk_back(parent, cols, start_id, goal_id)
+        r, c = node // cols, node % cols
+        for k in range(4):
+            r2, c2 = r + DROW[k], c + DCOL[k]
+            if 0 <= r2 < rows and 0 <= c2 < cols and not obstacles[r2, c2]:
+                nxt = r2 * cols + c2
+                if d + 1.0 < dist[nxt]:
+                    dist[nxt] = d + 1.0
+                    parent[nxt] = node
+                    heapq.heappush(heap, (d + 1.0, nxt))
+    return np.empty((0, 2), dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def astar(obstacles, start_r, start_c, goal_r, goal_c):
+    """A* with the Manhattan distance, admissible and consistent for unit 4-connected moves.
+
+    Heap entries are (f, -g, node): among equal f, deeper nodes first.
+    """
+    rows, cols = obstacles.shape
+    g = np.full(rows * cols, np.inf)
+    parent = np.full(rows * cols, -1, dtype=np.int64)
+    closed = np.zeros(rows * cols, dtype=np.bool_)
+    start_id, goal_id = start_r * cols + start_c, goal_r * cols + goal_c
+    g[start_id] = 0.0
+    parent[start_id] = start_id
+    h0 = float(abs(start_r - goal_r) + abs(start_c - goal_c))
+    heap = [(h0, 0.0, start_id)]
+    while len(heap) > 0:
+        _, neg_g, node = heapq.heappop(heap)
+        if closed[node]:
+            continue
+        closed[node] = True
+        if node == goal_id:
+            return _walk_back(parent, cols, start_id, goal_id)
+        r, c = node // cols, node % cols
+        for k in range(4):
+            r2, c2 = r + DROW[k], c + DCOL[k]
+            if 0 <= r2 < rows and 0 <= c2 < cols and not obstacles[r2, c2]:
+                nxt = r2 * cols + c2
+                g2 = g[node] + 1.0
+                if g2 < g[nxt]:
+                    g[nxt] = g2
+                    parent[nxt] = node
+                    h = float(abs(r2 - goal_r) + abs(c2 - goal_c))
+                    heapq.heappush(heap, (g2 + h, -g2, nxt))
+    return np.empty((0, 2), dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def shortest_path(method, obstacles, start_r, start_c, goal_r, goal_c):
+    """Dispatch to `bfs`, `dijkstra` or `astar` by ``method`` (BFS, DIJKSTRA, ASTAR)."""
+    if method == BFS:
+        return bfs(obstacles, start_r, start_c, goal_r, goal_c)
+    if method == DIJKSTRA:
+        return dijkstra(obstacles, start_r, start_c, goal_r, goal_c)
+    return astar(obstacles, start_r, start_c, goal_r, goal_c)
