@@ -23,17 +23,20 @@ import numpy as np
 from tqdm import tqdm
 
 from qlmujoco import Pose, build_mdp, load_map
+from qlmujoco.batch import simulate_paths
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
 from qlmujoco.exact import value_iteration
 from qlmujoco.planners import DISPLAY_NAMES, PLANNER_NAMES, plan_ql, planners_for
 from qlmujoco.qlearning import QLearningConfig, save_table, train
 from qlmujoco.report import PUBLISHED, format_table, plot_paths, plot_training_curve, write_csv, write_json
 
+DEFAULT_SIM_STARTS = 40
+SIM_SUMMARY_FIELDS = ("sim_starts", "sim_success_rate", "sim_time_s", "effort_rad", "energy_j", "tracking_rms_m")
 SUMMARY_FIELDS = (
     "planner", "path_length_m", "path_length_m_sd", "turns", "turns_sd", "turns_after_first_move",
     "turns_after_first_move_sd", "planning_time_ms", "planning_time_ms_sd", "success_rate", "n_paths",
     "cost", "cost_sd",
-)
+) + SIM_SUMMARY_FIELDS
 
 
 def parse_args(argv, map_name: str, schedule: str, reward: str) -> argparse.Namespace:
@@ -49,7 +52,25 @@ def parse_args(argv, map_name: str, schedule: str, reward: str) -> argparse.Name
     ap.add_argument("--plot-start", type=int, nargs=3, default=(0, 0, 0), metavar=("ROW", "COL", "HEADING"),
                     help="start pose drawn in paths.png (default 0 0 0)")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / map_name, help="output folder")
+    sim = ap.add_argument_group("physical execution in MuJoCo")
+    sim.add_argument("--simulate", action="store_true",
+                     help="also drive every planner's paths with the simulated Pioneer 3-DX")
+    sim.add_argument("--starts", default=str(DEFAULT_SIM_STARTS),
+                     help=f"start poses to simulate, a seeded sample (default {DEFAULT_SIM_STARTS}) or 'all'")
+    sim.add_argument("--sim-seed", type=int, default=0, help="seed of the sample of start poses (default 0)")
+    sim.add_argument("--controller", choices=["vector_field", "waypoint"], default="vector_field",
+                     help="path follower (default vector_field)")
+    sim.add_argument("--jobs", type=int, default=None, help="worker processes (default: every core)")
     args = ap.parse_args(argv)
+    if args.starts != "all":
+        try:
+            args.starts = int(args.starts)
+        except ValueError:
+            ap.error(f"--starts must be a positive integer or 'all', got {args.starts!r}")
+        if args.starts < 1:
+            ap.error(f"--starts must be a positive integer or 'all', got {args.starts}")
+    if args.jobs is not None and args.jobs < 1:
+        ap.error(f"--jobs must be at least 1, got {args.jobs}")
     if args.seeds < 1:
         ap.error(f"--seeds must be at least 1, got {args.seeds}")
     if args.repeats < 1:
@@ -57,6 +78,55 @@ def parse_args(argv, map_name: str, schedule: str, reward: str) -> argparse.Name
     if args.episodes is not None and args.episodes < 1:
         ap.error(f"--episodes must be at least 1, got {args.episodes}")
     return args
+
+
+def simulate_sample(grid_map, mdp, q, max_steps, starts, args) -> list[dict]:
+    """Plan from a seeded sample of ``starts`` with every planner and simulate each path."""
+    if args.starts == "all" or args.starts >= len(starts):
+        sample = list(starts)
+    else:
+        rng = np.random.default_rng(args.sim_seed)
+        sample = [starts[i] for i in sorted(rng.choice(len(starts), size=args.starts, replace=False))]
+    planners = planners_for(mdp, q, max_steps)
+    labels, paths = [], []
+    for name in PLANNER_NAMES:
+        for start in sample:
+            labels.append((name, start))
+            paths.append(planners[name](start))
+    with tqdm(total=len(paths), desc=f"simulating {len(paths)} runs", file=sys.stderr) as bar:
+        records = simulate_paths(grid_map, paths, args.controller, args.jobs, progress=bar.update)
+    rows = []
+    for (name, start), path, rec in zip(labels, paths, records):
+        rows.append({"planner": name, "row": start.row, "col": start.col, "heading": start.heading,
+                     "planned_ok": path.success, **rec})
+    return rows
+
+
+def summarize_sim(rows: list[dict], planner: str) -> dict:
+    """The physical columns of ``planner``'s summary record (means; see meta.simulation.means)."""
+    mine = [r for r in rows if r["planner"] == planner]
+    ok = [r for r in mine if r["success"]]
+
+    def mean(key, source):
+        return float(np.mean([r[key] for r in source])) if source else float("nan")
+
+    return {
+        "sim_starts": len(mine),
+        "sim_success_rate": len(ok) / len(mine),
+        "sim_time_s": mean("time_s", ok),
+        "effort_rad": mean("effort_rad", ok),
+        "energy_j": mean("energy_j", ok),
+        "tracking_rms_m": mean("tracking_rms_m", mine),
+    }
+
+
+def format_sim_table(summary: list[dict], display: dict[str, str]) -> str:
+    head = f"{'Path':<9} {'Success %':>9} {'Time (s)':>9} {'Effort (rad)':>12} {'Energy (J)':>10} {'Tracking RMS (cm)':>17}"
+    lines = [head, "-" * len(head)]
+    for r in summary:
+        lines.append(f"{display[r['planner']]:<9} {100 * r['sim_success_rate']:>9.1f} {r['sim_time_s']:>9.1f} "
+                     f"{r['effort_rad']:>12.0f} {r['energy_j']:>10.1f} {100 * r['tracking_rms_m']:>17.2f}")
+    return "\n".join(lines)
 
 
 def main(argv=None, map_name: str = "lars_map1", schedule: str = "lars2023", reward: str = "lars2023") -> dict:
@@ -138,7 +208,23 @@ def main(argv=None, map_name: str = "lars_map1", schedule: str = "lars2023", rew
     write_csv(out / "summary.csv", summary, SUMMARY_FIELDS)
     write_csv(out / "per_start.csv", rows, PER_START_FIELDS)
 
-    # 4. Figures.
+    # 4. Physical execution of a seeded sample of start poses.
+    if args.simulate:
+        sim_rows = simulate_sample(grid_map, mdp, tables[0].q, config.max_steps, starts, args)
+        write_csv(out / "sim_per_start.csv", sim_rows, list(sim_rows[0]))
+        for rec in summary:
+            rec.update(summarize_sim(sim_rows, rec["planner"]))
+        meta["simulation"] = {
+            "controller": args.controller,
+            "starts": len(sim_rows) // len(PLANNER_NAMES),
+            "sample_seed": args.sim_seed,
+            "ql_table_seed": seeds[0],
+            "means": "time, effort and energy over the successful runs; tracking over every run",
+        }
+        write_json(out / "summary.json", {"meta": meta, "planners": summary})
+        write_csv(out / "summary.csv", summary, SUMMARY_FIELDS)
+
+    # 5. Figures.
     checks = [c[0] for c in tables[0].checks]
     plot_training_curve(out / "training_curve.png", np.array(returns), checks,
                         title=f"{map_name}: Q-learning ({schedule}), {len(seeds)} seeds")
@@ -161,4 +247,8 @@ def main(argv=None, map_name: str = "lars_map1", schedule: str = "lars2023", rew
     print(f"\n{map_name}: {grid_map.rows} x {grid_map.cols} grid, {len(grid_map.free_cells)} free cells, "
           f"{grid_map.n_targets} targets\n")
     print(format_table(summary, map_name, DISPLAY_NAMES, note))
+    if args.simulate:
+        print(f"\nPhysical execution in MuJoCo ({args.controller} controller, {meta['simulation']['starts']} "
+              f"start poses sampled with seed {args.sim_seed}; QL: the seed-{seeds[0]} table):\n")
+        print(format_sim_table(summary, DISPLAY_NAMES))
     return {"meta": meta, "planners": summary}

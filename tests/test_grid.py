@@ -1,0 +1,110 @@
+"""Map format, GridMap conventions and the shipped maps."""
+
+import numpy as np
+import pytest
+
+from qlmujoco.grid import MAX_TARGETS, GridMap, MapError, load_map, parse_map
+
+# Counts stated in shared/reference/maps.md, and target cells listed there.
+SHIPPED = {
+    "lars_map1": ((16, 10), 29, 131, ((6, 2), (4, 5), (14, 3), (12, 7))),
+    "lars_map2": ((16, 10), 25, 135, ((3, 4), (7, 7), (10, 1), (13, 7))),
+    "cba_library": ((11, 11), 32, 89, ((1, 7), (4, 5), (5, 1), (7, 9))),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_shipped_maps_match_the_reference(name):
+    shape, n_obstacles, n_free, targets = SHIPPED[name]
+    m = load_map(name)
+    assert m.shape == shape
+    assert int(m.obstacles.sum()) == n_obstacles
+    assert len(m.free_cells) == n_free
+    assert m.targets == targets
+    assert m.cell_size == 0.5
+    assert m.name == name
+
+
+def test_world_conventions():
+    m = load_map("lars_map1")
+    assert m.cell_to_world((0, 0)) == (0.25, 0.25)
+    assert m.cell_to_world((15, 9)) == (7.75, 4.75)  # the 8 x 5 m arena
+    assert m.extent == (8.0, 5.0)
+    assert m.world_to_cell(7.9, 0.1) == (15, 0)
+    for cell in m.free_cells[:20]:
+        assert m.world_to_cell(*m.cell_to_world(cell)) == cell
+
+
+def test_neighbours_follow_heading_order_and_skip_obstacles():
+    m = parse_map("...\n.#.\n.1.\n")
+    assert m.neighbours((0, 0)) == [(1, 0), (0, 1)]
+    assert m.neighbours((0, 1)) == [(0, 2), (0, 0)]  # (1, 1) is an obstacle, (-1, 1) outside
+    assert m.neighbours((2, 1)) == [(2, 2), (2, 0)]
+
+
+def test_header_metadata_and_round_trip():
+    text = "name: tiny\ncell_size: 0.7\n.1\n2.\n"
+    m = parse_map(text)
+    assert m.name == "tiny" and m.cell_size == 0.7
+    assert dict(m.metadata) == {"name": "tiny", "cell_size": "0.7"}
+    again = parse_map(m.to_text())
+    assert again.content_hash == m.content_hash
+
+
+def test_content_hash_is_stable_and_sensitive():
+    a = parse_map("..1\n.#2\n")
+    assert a.content_hash == parse_map("..1\n.#2\n", name="other").content_hash  # name is not content
+    assert a.content_hash != parse_map("..1\n..2\n").content_hash  # obstacle
+    assert a.content_hash != parse_map("..2\n.#1\n").content_hash  # target order
+    assert a.content_hash != parse_map("cell_size: 1.0\n..1\n.#2\n").content_hash
+    assert len(a.content_hash) == 64
+
+
+def test_obstacles_are_read_only():
+    m = parse_map(".1\n")
+    with pytest.raises(ValueError):
+        m.obstacles[0, 0] = True
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("...\n.x1\n", "<string>:2:2: unknown character 'x'"),
+        ("..1\n..\n", "<string>:2: ragged row"),
+        ("", "empty map"),
+        ("name: nothing\n", "empty map"),
+        ("...\n...\n", "no target"),
+        ("1.1\n...\n", "<string>:1:3: target 1 appears twice"),
+        ("1.3\n...\n", "gap: 2 is missing"),
+        ("123456789\n.........\n", f"9 targets, but the state encoding supports at most {MAX_TARGETS}"),
+        ("1#.\n.#2\n", "<string>:2:3: target 2 at (1, 2) is cut off"),
+        ("cell_size: abc\n.1\n", "<string>:1: cell_size must be a number"),
+        ("cell_size: -1\n.1\n", "<string>:1: cell_size must be a positive number"),
+        ("..1\n\n..2\n", "<string>:2: ragged row"),
+    ],
+)
+def test_parse_errors_name_line_and_column(text, fragment):
+    with pytest.raises(MapError) as err:
+        parse_map(text)
+    assert fragment in str(err.value)
+
+
+def test_load_errors_name_the_file(tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("...\n.?1\n")
+    with pytest.raises(MapError, match=r"bad\.txt:2:2: unknown character"):
+        load_map(bad)
+    with pytest.raises(MapError, match="no such map file"):
+        load_map(tmp_path / "missing.txt")
+
+
+def test_gridmap_validates_direct_construction():
+    with pytest.raises(MapError, match="not a free cell"):
+        GridMap(obstacles=np.array([[True, False]]), targets=((0, 0),))
+    with pytest.raises(MapError, match="targets"):
+        GridMap(obstacles=np.zeros((2, 2), bool), targets=())
+
+
+def test_target_region_excludes_cut_off_cells():
+    m = parse_map("1.#.\n2.#.\n")
+    assert m.target_region == frozenset({(0, 0), (0, 1), (1, 0), (1, 1)})
