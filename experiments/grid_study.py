@@ -199,7 +199,7 @@ def main(argv=None, map_name: str = "lars_map1", schedule: str = "lars2023", rew
         "seeds": seeds,
         "start_poses": len(starts),
         "training_time_s": {"mean": float(np.mean(train_s)), "sd": float(np.std(train_s))},
-        "ql_not_converged_at_checks": [list(c) for c in tables[0].checks],
+        "ql_not_converged_at_checks": {str(t.seed): [list(c) for c in t.checks] for t in tables},
         "discounted_optimum_gap": vi_gap,
         "planning_time": f"median of {args.repeats} calls per start pose; MDP tables, Q-table loading and "
         "kernel compilation excluded",
