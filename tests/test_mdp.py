@@ -1,6 +1,5 @@
 """MDP tables against a hand-worked example."""
 
-import numpy as np
 import pytest
 
 from qlmujoco.env import GridNavEnv

@@ -15,7 +15,7 @@ from qlmujoco.grid import MapError, load_map, parse_map
 from qlmujoco.mdp import FORWARD, LEFT, RIGHT, build_mdp
 from qlmujoco.metrics import count_turns, heading_change, path_metrics
 from qlmujoco.path import Path, Pose, path_from_actions
-from qlmujoco.planners import PLANNER_NAMES, plan_greedy, plan_ql, plan_optimal, planners_for
+from qlmujoco.planners import plan_greedy, plan_ql, plan_optimal, planners_for
 from qlmujoco.qlearning import QLearningConfig, train
 
 DR, DC = (1, 0, -1, 0), (0, 1, 0, -1)

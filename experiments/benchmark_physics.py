@@ -1,0 +1,145 @@
+"""Physics benchmark: one Pioneer 3-DX following a lars_map1 path in MuJoCo. Prints, asserts nothing.
+
+The path starts at cell (0, 0) facing +x and visits the four targets in target order, each leg a
+shortest 4-connected path (Dijkstra), turning in place before each move. Printed, as medians over
+``--repeats`` runs:
+
+* closed loop: `simulate` with the `VectorFieldController` (20 Hz control, 5 ms implicitfast
+  physics), real-time factor = simulated time / wall time of the whole call;
+* physics alone: the same number of ``mj_step`` calls, in chunks of one control period, with
+  constant wheel commands (turning in place at the start cell, so the contacts are the same
+  wheels-and-caster-on-the-floor set as while driving);
+* the controller's overhead: closed-loop wall time / physics wall time - 1 (it includes the pose
+  read-out, the contact and NaN checks, the per-step energy sum and the metrics).
+
+``--survey N`` also runs the greedy Dijkstra tour from N random start poses of lars_map1 with each
+controller (and each ``--kf`` gain) and prints success and tracking error.
+
+Run single-threaded (MuJoCo steps on the calling thread; the numpy work is tiny)::
+
+    python -m experiments.benchmark_physics [--repeats 5] [--survey 24 --kf 5 10 20 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import numpy as np
+
+from qlmujoco import Pose, load_map, path_from_actions
+from qlmujoco.control import K_F, VectorFieldController, WaypointController
+from qlmujoco.grid import HEADING_DCOL, HEADING_DROW
+from qlmujoco.scene import LEFT_ACTUATOR, RIGHT_ACTUATOR, compile_scene, set_robot_pose
+from qlmujoco.search import DIJKSTRA, shortest_path
+from qlmujoco.simulate import CONTROL_HZ, simulate
+
+
+def actions_through(cells, heading: int) -> list[int]:
+    """Actions (0 forward, 1 left, 2 right) that drive through consecutive 4-connected ``cells``
+    from ``heading``, turning in place the short way first (a reversal is two left turns)."""
+    actions = []
+    for (r0, c0), (r1, c1) in zip(cells[:-1], cells[1:]):
+        want = next(h for h in range(4) if (HEADING_DROW[h], HEADING_DCOL[h]) == (r1 - r0, c1 - c0))
+        diff = (want - heading) % 4
+        actions += {0: [], 1: [1], 2: [1, 1], 3: [2]}[diff] + [0]
+        heading = want
+    return actions
+
+
+def targets_in_order_path(grid_map, start: Pose):
+    """The start pose, then every target in target order along shortest paths."""
+    cells = [start.cell]
+    for goal in grid_map.targets:
+        leg = shortest_path(DIJKSTRA, grid_map.obstacles, cells[-1][0], cells[-1][1], goal[0], goal[1])
+        cells += [(int(r), int(c)) for r, c in leg[1:]]
+    return path_from_actions(grid_map, start, actions_through(cells, start.heading), planner="dijkstra-in-order")
+
+
+def physics_only(model, start_xy_yaw, steps: int, nsub: int, left: float, right: float) -> float:
+    """Wall time (s) of ``steps`` physics steps in chunks of ``nsub``, wheel commands held constant."""
+    data = mujoco.MjData(model)
+    set_robot_pose(model, data, *start_xy_yaw)
+    data.ctrl[model.actuator(LEFT_ACTUATOR).id] = left
+    data.ctrl[model.actuator(RIGHT_ACTUATOR).id] = right
+    t0 = time.perf_counter()
+    for _ in range(steps // nsub):
+        mujoco.mj_step(model, data, nstep=nsub)
+    return time.perf_counter() - t0
+
+
+def bench(repeats: int = 5) -> None:
+    grid_map = load_map("lars_map1")
+    path = targets_in_order_path(grid_map, Pose(0, 0, 0))
+    model = compile_scene(grid_map, start=path.start)
+    x0, y0 = path.waypoints(grid_map)[0]
+    ctl = VectorFieldController()
+    spin = ctl.robot.wheel_speeds(0.0, ctl.speed / ctl.lookahead)
+    result = simulate(grid_map, path, ctl, model=model)  # warm-up
+    nsub = int(round(result.control_dt / model.opt.timestep))
+    loop, phys = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = simulate(grid_map, path, VectorFieldController(), model=model)
+        loop.append(time.perf_counter() - t0)
+        phys.append(physics_only(model, (x0, y0, path.start.yaw), result.steps, nsub, *spin))
+    loop_s, phys_s = float(np.median(loop)), float(np.median(phys))
+    overheads = [100.0 * (a / b - 1.0) for a, b in zip(loop, phys)]
+    print(f"physics   lars_map1, {path.forward_moves} moves from {path.start}, targets in order: {result}")
+    print(f"          {result.steps} steps of {model.opt.timestep * 1e3:g} ms, control {1 / result.control_dt:g} Hz, "
+          f"{result.time:.1f} s simulated; k_f {ctl.k_f:g} /m")
+    print(f"          closed loop  : median {loop_s:.3f} s wall, real-time factor {result.time / loop_s:.0f}x "
+          f"(over {repeats} runs, min {min(loop):.3f}, max {max(loop):.3f})")
+    print(f"          physics alone: median {phys_s:.3f} s wall, real-time factor {result.time / phys_s:.0f}x "
+          f"(min {min(phys):.3f}, max {max(phys):.3f})")
+    print(f"          controller overhead: median {np.median(overheads):.0f}% of the physics steps "
+          f"(per-run pairs: min {min(overheads):.0f}%, max {max(overheads):.0f}%); targets: >= 300x, <= 30%")
+    print(f"          tracking error rms {100 * result.tracking_rms:.2f} cm, max {100 * result.tracking_max:.2f} cm; "
+          f"effort {result.effort:.1f} rad, energy {result.energy:.2f} J")
+
+
+def survey(n_starts: int, gains, seed: int = 0) -> None:
+    from qlmujoco.planners import plan_greedy
+
+    grid_map = load_map("lars_map1")
+    model = compile_scene(grid_map)
+    rng = np.random.default_rng(seed)
+    free = grid_map.free_cells
+    picks = rng.choice(len(free), size=min(n_starts, len(free)), replace=False)
+    paths = [plan_greedy(grid_map, Pose(*free[i], int(rng.integers(4)))) for i in picks]
+    controllers = [(f"vector field k_f={k:g}", lambda k=k: VectorFieldController(k_f=k)) for k in gains]
+    controllers.append(("waypoint", WaypointController))
+    print(f"survey    lars_map1, greedy Dijkstra tours from {len(paths)} random start poses (seed {seed}), "
+          f"control {CONTROL_HZ:g} Hz")
+    for name, make in controllers:
+        results = [simulate(grid_map, p, make(), model=model) for p in paths]
+        ok = [r for r in results if r.success]
+        rms = np.sqrt(np.mean([r.tracking_rms**2 for r in results]))
+        worst = max(r.tracking_max for r in results)
+        fails = sorted({r.failure for r in results if not r.success})
+        print(f"          {name:24s} success {len(ok)}/{len(results)}, tracking rms {100 * rms:.2f} cm "
+              f"(pooled), max {100 * worst:.2f} cm, mean time {np.mean([r.time for r in results]):.1f} s, "
+              f"mean effort {np.mean([r.effort for r in results]):.0f} rad, "
+              f"mean energy {np.mean([r.energy for r in results]):.2f} J" + (f"; failures: {fails}" if fails else ""))
+
+
+def main(repeats: int = 5, survey_starts: int = 0, gains=(K_F,)) -> None:
+    """Print the benchmark (and, with ``survey_starts`` > 0, the tracking survey over ``gains``).
+    Takes no command line, so `experiments.benchmark` can call it as it is."""
+    bench(repeats)
+    if survey_starts:
+        survey(survey_starts, gains)
+
+
+def _cli(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m experiments.benchmark_physics", description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5, help="timed runs (default 5)")
+    ap.add_argument("--survey", type=int, default=0, metavar="N", help="also survey N random start poses")
+    ap.add_argument("--kf", type=float, nargs="+", default=[K_F], help=f"gains for the survey (default {K_F:g})")
+    args = ap.parse_args(argv)
+    main(args.repeats, args.survey, args.kf)
+
+
+if __name__ == "__main__":
+    _cli()

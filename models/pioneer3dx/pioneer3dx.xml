@@ -1,0 +1,89 @@
+<mujoco model="pioneer3dx">
+  <!--
+    Adept MobileRobots Pioneer 3-DX: a differential-drive base with two driven wheels and a rear
+    caster. Units: metres, kilograms, seconds, radians. Robot frame: origin on the ground under the
+    midpoint of the wheel axle, x forward, y left, z up. See README.md for every parameter's source.
+    Collision bits: bit 0 (1) ground, bit 1 (2) obstacles. Robot geoms have contype 0 and only
+    conaffinity bits, so they never collide with one another.
+  -->
+  <compiler angle="radian" meshdir="assets" autolimits="true"/>
+
+  <default>
+    <default class="pioneer3dx">
+      <joint armature="0.01"/>
+      <default class="visual">
+        <geom contype="0" conaffinity="0" group="2" density="0"/>
+      </default>
+      <default class="collision">
+        <geom group="3" contype="0"/>
+        <default class="wheel">
+          <!-- drive wheels touch the ground only; a sphere touches it in one point, at the track -->
+          <geom type="sphere" size="0.0975" conaffinity="1" condim="3" friction="1 0.005 0.0001"/>
+        </default>
+        <default class="caster">
+          <!-- frictionless: priority makes this geom's condim 1 and zero friction win the contact -->
+          <geom type="sphere" size="0.0375" conaffinity="1" condim="1" priority="1" friction="0 0 0"/>
+        </default>
+        <default class="body">
+          <!-- the body hits shelves and walls, not the ground -->
+          <geom type="mesh" conaffinity="2"/>
+        </default>
+      </default>
+      <default class="drive_wheel">
+        <!-- rolling resistance and gearbox loss as Coulomb friction at the wheel hinge:
+             c_rr 0.015 x 9 kg x 9.81 m/s^2 / 2 wheels x 0.0975 m = 0.064 N m (see README) -->
+        <joint type="hinge" axis="0 1 0" frictionloss="0.064"/>
+      </default>
+      <default class="drive">
+        <velocity kv="10" ctrlrange="-12.3 12.3" forcerange="-2 2"/>
+      </default>
+    </default>
+  </default>
+
+  <asset>
+    <material name="body_red" rgba="0.72 0.08 0.06 1"/>
+    <material name="tyre_black" rgba="0.06 0.06 0.06 1"/>
+    <material name="hub_grey" rgba="0.7 0.7 0.7 1"/>
+    <mesh name="chassis" file="chassis.stl" inertia="exact"/>
+  </asset>
+
+  <worldbody>
+    <body name="chassis" childclass="pioneer3dx">
+      <freejoint/>
+      <geom name="chassis_visual" class="visual" type="mesh" mesh="chassis" material="body_red"/>
+      <geom name="chassis_collision" class="body" mesh="chassis" mass="7.8"/>
+      <!-- nose marker: shows the heading from above -->
+      <geom name="nose_visual" class="visual" type="box" size="0.03 0.06 0.002" pos="0.12 0 0.238"
+        material="tyre_black"/>
+      <body name="left_wheel" pos="0 0.165 0.0975">
+        <!-- a solid 0.5 kg cylinder, radius 0.0975 m, width 0.047 m -->
+        <inertial pos="0 0 0" mass="0.5" diaginertia="0.00128 0.002377 0.00128"/>
+        <joint name="left_wheel" class="drive_wheel"/>
+        <geom name="left_wheel_visual" class="visual" type="cylinder" size="0.0975 0.0235"
+          zaxis="0 1 0" material="tyre_black"/>
+        <geom name="left_hub_visual" class="visual" type="cylinder" size="0.05 0.024" zaxis="0 1 0"
+          material="hub_grey"/>
+        <geom name="left_wheel_collision" class="wheel"/>
+      </body>
+      <body name="right_wheel" pos="0 -0.165 0.0975">
+        <!-- a solid 0.5 kg cylinder, radius 0.0975 m, width 0.047 m -->
+        <inertial pos="0 0 0" mass="0.5" diaginertia="0.00128 0.002377 0.00128"/>
+        <joint name="right_wheel" class="drive_wheel"/>
+        <geom name="right_wheel_visual" class="visual" type="cylinder" size="0.0975 0.0235"
+          zaxis="0 1 0" material="tyre_black"/>
+        <geom name="right_hub_visual" class="visual" type="cylinder" size="0.05 0.024" zaxis="0 1 0"
+          material="hub_grey"/>
+        <geom name="right_wheel_collision" class="wheel"/>
+      </body>
+      <body name="caster" pos="-0.2 0 0.0375">
+        <geom name="caster_visual" class="visual" type="sphere" size="0.0375" material="tyre_black"/>
+        <geom name="caster_collision" class="caster" mass="0.2"/>
+      </body>
+    </body>
+  </worldbody>
+
+  <actuator>
+    <velocity name="left_wheel_vel" class="drive" joint="left_wheel"/>
+    <velocity name="right_wheel_vel" class="drive" joint="right_wheel"/>
+  </actuator>
+</mujoco>

@@ -1,0 +1,318 @@
+"""Path-following controllers: a `Path`'s waypoints in, wheel speeds out.
+
+Both controllers steer a *control point* ``d = 0.10 m`` ahead of the wheel axle (dissertation
+section 2.2.2.2: speed 0.12 m/s, control point 10 cm ahead, 5 cm arrival radius). A desired
+control-point velocity ``F = (F_x, F_y)`` becomes body speeds by feedback linearisation of the
+unicycle: the control point ``p = (x + d cos psi, y + d sin psi)`` moves with
+
+    p_dot = [[cos psi, -d sin psi], [sin psi, d cos psi]] @ (v, omega)
+
+so ``v = cos(psi) F_x + sin(psi) F_y`` and ``omega = (-sin(psi) F_x + cos(psi) F_y) / d`` make
+``p_dot = F`` exactly. That inverse asks for reverse driving whenever F points behind the robot,
+and reversing with the control point ahead is unstable in heading (the heading error obeys
+``e_dot = -|F| sin(e) / d``, which repels from e = pi). `feedback_linearise` therefore never
+reverses by default: when F points more than 90 degrees away from the heading the robot turns in
+place towards it at ``|F| / d`` (1.2 rad/s at 0.12 m/s), which is continuous with the exact law at
+90 degrees. This is how the grid paths' in-place turns happen: at the start (the first segment may
+point behind the robot, even exactly behind: it then turns left) and at 180-degree reversals.
+
+* `VectorFieldController`: the distance-based vector field over the waypoint polyline
+  (Goncalves, Pimenta, Maia, Dutra and Pereira 2010, "Vector fields for robot navigation along
+  time-varying curves in n-dimensions", IEEE T-RO 26(4); Rezende, Goncalves and Pimenta 2022,
+  "Constructive time-varying vector fields for robot navigation", IEEE T-RO 38(2)).
+* `WaypointController`: the law the dissertation ran on the real robot: 0.12 m/s from the control
+  point straight at the current waypoint, next waypoint once within 0.05 m.
+
+Both finish when the **control point** (the point the controller steers, as on the real robot) is
+within ``arrival_radius`` (0.05 m) of the last waypoint; the axle then stands about ``d`` short of
+it along the final approach direction. Both are called at a fixed control rate as
+``controller(x, y, yaw) -> (left, right)`` in rad/s, after ``controller.reset(waypoints)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .robot import PIONEER_3DX, DiffDrive
+
+SPEED = 0.12
+"""Reference speed of the control point, m/s (dissertation 2.2.2.2)."""
+LOOKAHEAD = 0.10
+"""Distance from the wheel axle centre to the control point, m (dissertation 2.2.2.2)."""
+ARRIVAL_RADIUS = 0.05
+"""A waypoint counts as reached when the control point is this close to it, m."""
+K_F = 20.0
+"""Convergence gain of the vector field, 1/m. Near the path the distance obeys
+``D_dot = -(2/pi) v_r atan(k_f D)``, a time constant of ``pi / (2 k_f v_r)`` = 0.65 s at 0.12 m/s.
+Chosen by measurement in MuJoCo, greedy Dijkstra tours of lars_map1 from 40 random start poses
+(``python -m experiments.benchmark_physics --survey 40 --kf 5 10 20 40``), axle tracking error
+RMS / max: k_f 5: 1.20 / 7.2 cm, 10: 1.07 / 5.6 cm, 20: 1.04 / 4.7 cm, 40: 1.04 / 4.6 cm. Beyond
+20 only the corner cut of the 10 cm control point is left (a tractrix, 0.48 d = 4.8 cm at a
+90-degree corner); 20 is the smallest gain that reaches it. Lower gains lose most after the
+in-place turns at the start, where the control point swings 10 cm off the path."""
+SLOW_RADIUS = 0.10
+"""Within this distance of the last waypoint the vector field becomes an attractor whose speed
+falls linearly to zero at the waypoint, m."""
+
+
+def feedback_linearise(fx: float, fy: float, yaw: float, lookahead: float = LOOKAHEAD,
+                       allow_reverse: bool = False, turn_sign: int = 0) -> tuple[float, float]:
+    """Body speeds (v in m/s, omega in rad/s) that move the control point ``lookahead`` metres
+    ahead of the axle with velocity (fx, fy) in m/s, robot heading ``yaw`` in rad.
+
+    With ``allow_reverse`` the exact inverse of the control-point kinematics (v may be negative).
+    Without it (the default), the same whenever (fx, fy) is within 90 degrees of the heading;
+    beyond, v = 0 and the robot turns in place at ``|F| / lookahead``: to the left if ``turn_sign``
+    > 0, to the right if < 0, and for 0 towards (fx, fy), to the left when it points exactly behind
+    (to within 1e-9 rad, so that a yaw of float pi counts as exactly behind).
+    Near "exactly behind" the shorter side flips with any lateral offset, so the controllers pass
+    the side they started an in-place turn on until it ends (without that the robot chatters).
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    along = c * fx + s * fy
+    across = -s * fx + c * fy
+    if allow_reverse or along >= 0.0:
+        return along, across / lookahead
+    speed = math.hypot(fx, fy)
+    left = turn_sign > 0 if turn_sign else across >= -1e-9 * speed
+    return 0.0, speed / lookahead if left else -speed / lookahead
+
+
+def _turn_side(fx: float, fy: float, yaw: float, side: int) -> int:
+    """The in-place turn side to remember: 0 while (fx, fy) is within 90 degrees of the heading,
+    else ``side`` if already turning, else the side towards (fx, fy) (+1 left, -1 right)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    if c * fx + s * fy >= 0.0:
+        return 0
+    if side:
+        return side
+    return 1 if -s * fx + c * fy >= -1e-9 * math.hypot(fx, fy) else -1
+
+
+def wheel_commands(robot: DiffDrive, v: float, omega: float) -> tuple[float, float]:
+    """(left, right) wheel speeds in rad/s for (v m/s, omega rad/s), both scaled down together if
+    either exceeds ``robot.max_wheel_speed`` (the curvature v / omega is kept)."""
+    left, right = robot.wheel_speeds(v, omega)
+    peak = max(abs(left), abs(right))
+    if peak > robot.max_wheel_speed:
+        scale = robot.max_wheel_speed / peak
+        left, right = left * scale, right * scale
+    return left, right
+
+
+def field_velocity(px: float, py: float, nx: float, ny: float, tx: float, ty: float,
+                   k_f: float = K_F, speed: float = SPEED) -> tuple[float, float]:
+    """The distance-based vector field F = v_r (G grad D + H T) at point (px, py), m.
+
+    (nx, ny) is the nearest point of the curve, (tx, ty) the unit tangent there. ``D`` is the
+    distance from p to n, ``grad D = (p - n) / D``, ``G = -(2/pi) atan(k_f D)`` (pulls towards the
+    curve, -> -1 far away) and ``H = sqrt(1 - G^2)`` (circulation along it, 1 on the curve).
+    When grad D is perpendicular to T (n interior to a smooth curve) |F| = v_r by construction;
+    at a polyline vertex or beyond an end it is not, and the sum is renormalised to v_r.
+    Goncalves et al. 2010 (IEEE T-RO 26(4)), eq. for the static case of the time-varying field.
+    """
+    dx, dy = px - nx, py - ny
+    dist = math.hypot(dx, dy)
+    if dist < 1e-12:
+        return speed * tx, speed * ty
+    g = -(2.0 / math.pi) * math.atan(k_f * dist)
+    h = math.sqrt(1.0 - g * g)
+    fx = g * dx / dist + h * tx
+    fy = g * dy / dist + h * ty
+    norm = math.hypot(fx, fy)
+    if norm < 1e-12:  # grad D = -T with G = -H: cannot happen for a nearest point; keep T
+        return speed * tx, speed * ty
+    return speed * fx / norm, speed * fy / norm
+
+
+def _clean_waypoints(waypoints) -> np.ndarray:
+    """float64 (m, 2) with consecutive duplicates removed (zero-length segments have no tangent)."""
+    w = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+    if len(w) == 0:
+        raise ValueError("a path needs at least one waypoint")
+    keep = np.ones(len(w), dtype=bool)
+    keep[1:] = np.hypot(*(w[1:] - w[:-1]).T) > 1e-9
+    return w[keep]
+
+
+class VectorFieldController:
+    """Follows the waypoint polyline with the distance-based vector field (`field_velocity`),
+    evaluated at the control point and mapped to wheel speeds by `feedback_linearise`.
+
+    Nearest point: a grid path revisits cells and reverses (A -> B -> A), so a global nearest-point
+    search would jump ahead (the way back lies on the way out). The controller keeps a segment
+    index ``k`` that only moves forward. Each call it looks at segment k and k + 1 only, and moves
+    on to k + 1 when the control point has passed the end of segment k (its projection lies
+    beyond B) or segment k + 1 is strictly closer (by 1 nm, so that the exactly coincident legs of a
+    reversal never count), then looks again from there. On a reversal the two segments coincide, so the
+    robot keeps segment k until the control point reaches B, then the tangent flips, F points
+    back, and the robot turns in place and returns. At the vertex itself the tangent is the next
+    segment's.
+
+    End: on the last segment, within `SLOW_RADIUS` of the last waypoint (or past it), the field is
+    replaced by the attractor ``F = v_r (p_end - p) / max(|p_end - p|, SLOW_RADIUS)``: full speed
+    at the boundary (continuous with the field on the path), falling linearly to zero. `done`
+    becomes True once the control point is within ``arrival_radius`` of the last waypoint while on
+    the last segment (a path that ends where it started is not finished at its start); from then
+    on the commands are zero. A one-waypoint path (no move) is done at once.
+
+    Attributes (read-only after construction): robot, speed (m/s), lookahead (m), k_f (1/m),
+    arrival_radius (m), slow_radius (m). State: ``segment`` (index k), ``done``.
+    """
+
+    def __init__(self, robot: DiffDrive = PIONEER_3DX, speed: float = SPEED, lookahead: float = LOOKAHEAD,
+                 k_f: float = K_F, arrival_radius: float = ARRIVAL_RADIUS, slow_radius: float = SLOW_RADIUS):
+        if not (speed > 0 and lookahead > 0 and k_f > 0 and arrival_radius > 0 and slow_radius > 0):
+            raise ValueError("speed, lookahead, k_f, arrival_radius and slow_radius must be positive")
+        self.robot = robot
+        self.speed = float(speed)
+        self.lookahead = float(lookahead)
+        self.k_f = float(k_f)
+        self.arrival_radius = float(arrival_radius)
+        self.slow_radius = float(slow_radius)
+        self.done = False
+        self.segment = 0
+        self._side = 0
+        self._seg: list[tuple[float, float, float, float, float]] = []
+        self._end = (0.0, 0.0)
+
+    def reset(self, waypoints) -> None:
+        """Start following ``waypoints`` ((m, 2) metres, e.g. ``Path.waypoints(grid_map)``)."""
+        w = _clean_waypoints(waypoints)
+        # Per segment: start (ax, ay), unit tangent (tx, ty), length L.
+        self._seg = []
+        for (ax, ay), (bx, by) in zip(w[:-1], w[1:]):
+            length = math.hypot(bx - ax, by - ay)
+            self._seg.append((float(ax), float(ay), (bx - ax) / length, (by - ay) / length, length))
+        self._end = (float(w[-1, 0]), float(w[-1, 1]))
+        self.segment = 0
+        self.done = len(w) == 1  # a path with no move: the robot already stands at its end
+        self._side = 0
+
+    def _project(self, k: int, px: float, py: float) -> tuple[float, float, float]:
+        """(u, nearest x, nearest y): u the unclamped distance along segment k from its start."""
+        ax, ay, tx, ty, length = self._seg[k]
+        u = (px - ax) * tx + (py - ay) * ty
+        c = min(max(u, 0.0), length)
+        return u, ax + c * tx, ay + c * ty
+
+    def desired_velocity(self, px: float, py: float) -> tuple[float, float]:
+        """Field velocity (m/s) at control point (px, py); advances the segment index and sets
+        `done`. Called by `__call__`; exposed for tests and plots."""
+        ex, ey = self._end
+        r = math.hypot(ex - px, ey - py)
+        last = len(self._seg) - 1
+        if last < 0:  # a one-waypoint path: done from the start
+            return 0.0, 0.0
+        k = self.segment
+        u, nx, ny = self._project(k, px, py)
+        while k < last:
+            u1, nx1, ny1 = self._project(k + 1, px, py)
+            if u >= self._seg[k][4] or math.hypot(px - nx1, py - ny1) < math.hypot(px - nx, py - ny) - 1e-9:
+                k, u, nx, ny = k + 1, u1, nx1, ny1
+            else:
+                break
+        self.segment = k
+        if k == last:
+            if r <= self.arrival_radius:
+                self.done = True
+            if r < self.slow_radius or u >= self._seg[k][4]:
+                scale = self.speed / max(r, self.slow_radius)
+                return scale * (ex - px), scale * (ey - py)
+        _, _, tx, ty, _ = self._seg[k]
+        return field_velocity(px, py, nx, ny, tx, ty, self.k_f, self.speed)
+
+    def __call__(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+        """(left, right) wheel speeds in rad/s for axle centre (x, y) in m and heading yaw in rad."""
+        d = self.lookahead
+        fx, fy = self.desired_velocity(x + d * math.cos(yaw), y + d * math.sin(yaw))
+        if self.done:
+            return 0.0, 0.0
+        self._side = _turn_side(fx, fy, yaw, self._side)
+        v, omega = feedback_linearise(fx, fy, yaw, d, turn_sign=self._side)
+        return wheel_commands(self.robot, v, omega)
+
+
+class WaypointController:
+    """The dissertation's go-to-waypoint law: the control point moves at ``speed`` straight at the
+    current waypoint; within ``arrival_radius`` the next waypoint becomes current. Mapped to wheel
+    speeds by `feedback_linearise` (no reversing: a waypoint behind the robot makes it turn in
+    place). The first waypoint is the start cell, where the robot already stands, and is skipped.
+    `done` once the last waypoint is reached; the commands are then zero.
+
+    State: ``index`` (current waypoint), ``done``.
+    """
+
+    def __init__(self, robot: DiffDrive = PIONEER_3DX, speed: float = SPEED, lookahead: float = LOOKAHEAD,
+                 arrival_radius: float = ARRIVAL_RADIUS):
+        if not (speed > 0 and lookahead > 0 and arrival_radius > 0):
+            raise ValueError("speed, lookahead and arrival_radius must be positive")
+        self.robot = robot
+        self.speed = float(speed)
+        self.lookahead = float(lookahead)
+        self.arrival_radius = float(arrival_radius)
+        self.index = 0
+        self.done = False
+        self._side = 0
+        self._points: list[tuple[float, float]] = []
+
+    def reset(self, waypoints) -> None:
+        """Start following ``waypoints`` ((m, 2) metres)."""
+        w = _clean_waypoints(waypoints)
+        self._points = [(float(x), float(y)) for x, y in w]
+        self.index = 1 if len(w) > 1 else 0
+        self.done = len(w) == 1  # a path with no move: the robot already stands at its end
+        self._side = 0
+
+    def desired_velocity(self, px: float, py: float) -> tuple[float, float]:
+        """Control-point velocity (m/s) at (px, py); advances the waypoint index and sets `done`."""
+        while not self.done:
+            wx, wy = self._points[self.index]
+            r = math.hypot(wx - px, wy - py)
+            if r > self.arrival_radius:
+                return self.speed * (wx - px) / r, self.speed * (wy - py) / r
+            if self.index == len(self._points) - 1:
+                self.done = True
+            else:
+                self.index += 1
+        return 0.0, 0.0
+
+    def __call__(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+        """(left, right) wheel speeds in rad/s for axle centre (x, y) in m and heading yaw in rad."""
+        d = self.lookahead
+        fx, fy = self.desired_velocity(x + d * math.cos(yaw), y + d * math.sin(yaw))
+        if self.done:
+            return 0.0, 0.0
+        self._side = _turn_side(fx, fy, yaw, self._side)
+        v, omega = feedback_linearise(fx, fy, yaw, d, turn_sign=self._side)
+        return wheel_commands(self.robot, v, omega)
+
+
+def simulate_unicycle(controller, waypoints, start: tuple[float, float, float], *, robot: DiffDrive = PIONEER_3DX,
+                      control_dt: float = 0.02, substeps: int = 10, time_limit: float = 120.0) -> np.ndarray:
+    """Kinematic closed loop without physics: the wheels track their commands exactly.
+
+    Integrates x_dot = v cos(yaw), y_dot = v sin(yaw), yaw_dot = omega (Euler, ``substeps`` per
+    control period of ``control_dt`` s) from ``start`` = (x m, y m, yaw rad) until the controller
+    is done or ``time_limit`` s pass. Returns float64 (n, 4): time, x, y, yaw at each control step.
+    A reference for the MuJoCo runs and for tests.
+    """
+    controller.reset(waypoints)
+    x, y, yaw = map(float, start)
+    h = control_dt / substeps
+    rows = [(0.0, x, y, yaw)]
+    t = 0.0
+    while t < time_limit:
+        left, right = controller(x, y, yaw)
+        if controller.done:
+            break
+        v, omega = robot.body_speeds(left, right)
+        for _ in range(substeps):
+            x += h * v * math.cos(yaw)
+            y += h * v * math.sin(yaw)
+            yaw += h * omega
+        t += control_dt
+        rows.append((t, x, y, yaw))
+    return np.array(rows)

@@ -1,0 +1,350 @@
+"""Closed-loop MuJoCo runs of a `Path`: physics, a path-following controller, and the metrics.
+
+`simulate` puts the Pioneer 3-DX at the path's start pose in the scene that `scene.compile_scene`
+builds for the map, then alternates a control update (read the pose, call the controller, set the
+two wheel-velocity actuators) with ``k`` physics steps (``mujoco.mj_step(model, data, nstep=k)``),
+``k = round(1 / (control_hz * timestep))``. The physics runs at the scene's fixed step with its
+integrator (implicitfast). After each control period it checks, in order:
+
+1. a MuJoCo warning counter that rose (bad qpos / qvel / qacc / ctrl, contact or constraint
+   buffer full, ...) or NaN / inf in the pose read-out -> failure;
+2. a contact between a robot geom and a shelf or wall geom -> failure ``"collision with <geom>"``
+   (with ``stop_on_collision=False`` the run goes on and counts contact events instead);
+3. the controller's ``done`` (its control point within 5 cm of the last waypoint) -> success;
+4. the time limit -> failure.
+
+The default time limit is ``3 * nominal_time + 30`` s: the polyline at 0.12 m/s plus every heading
+change at 1.2 rad/s, the controllers' in-place turn rate.
+
+Checks happen at the control rate, so a contact that starts and ends within one control period
+(50 ms at the default 20 Hz, 6 mm of travel at 0.12 m/s) is not seen; a robot driving into a shelf
+stays in contact and is. MuJoCo itself checks qpos, qvel and qacc at every step (a NaN, inf or
+value over 1e10 raises a warning and resets the state), so the warning counters catch a blow-up
+within the period in which it happens.
+
+Energy in this model: the robot has no joint damping and no rolling resistance, so driving at a
+constant speed costs no work; the energy is the kinetic energy of every speed-up and turn (about
+0.083 J to reach 0.12 m/s) plus contact losses, and it grows with the number of starts, stops and
+turns, not with distance. Pushing against a shelf dissipates a lot (wheel slip at the 2 N m limit).
+
+Metrics (`SimResult`), from samples taken at the control rate (trapezoidal rule) except energy:
+
+* distance: length of the polyline through the sampled axle-centre positions, m;
+* effort: the chapter 4.4 wheel-velocity metric, ``integral sqrt(w_L^2 + w_R^2) dt`` of the
+  measured wheel joint speeds, rad. Driving straight at v it grows as ``sqrt(2) v / r`` per second;
+* energy: ``integral max(0, sum_i tau_i w_i) dt`` of actuator torque times joint speed, J: the
+  positive mechanical work the motors deliver (braking is not recovered). Summed at every physics
+  step (rectangle rule), not at the control rate: the velocity actuators' torque jumps at each
+  command change and settles in about 20 ms;
+* tracking error: distance of the axle centre to the waypoint polyline (all of it: the return leg
+  of a reversal lies on the outward leg), RMS and max over the samples. Samples are evenly spaced
+  in time, so the RMS is time-weighted, ``sqrt(integral e^2 dt / T)``: standing still while turning
+  in place counts for as long as it lasts, unlike an RMS over arc length.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+import mujoco
+import numpy as np
+
+from .files import atomic_output
+from .grid import GridMap
+from .path import Path
+from .scene import (
+    LEFT_ACTUATOR,
+    LEFT_JOINT,
+    RIGHT_ACTUATOR,
+    RIGHT_JOINT,
+    ROBOT_BODY,
+    compile_scene,
+    obstacle_geom_ids,
+    robot_geom_ids,
+    set_robot_pose,
+)
+
+CONTROL_HZ = 20.0
+"""Default control rate, Hz."""
+TRAJECTORY_COLUMNS = ("t", "x", "y", "yaw", "left", "right", "v", "omega")
+"""Trajectory columns: time s, axle centre x m, y m, heading rad (unwrapped), measured left and
+right wheel speeds rad/s, forward speed of the axle centre m/s, yaw rate rad/s."""
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """Outcome and metrics of one closed-loop run (units in the docstrings of `simulate`).
+
+    Attributes:
+        success: the controller finished (last waypoint reached) with no failure.
+        failure: None on success, else why the run stopped. With ``stop_on_collision=False`` a
+            run that touched an obstacle fails with ``"collision with <geom>"``, followed by
+            ``"; then <reason>"`` if it did not reach the end either.
+        time: simulated time at the end of the run, s.
+        distance: axle-centre path length, m.
+        effort: integral of sqrt(w_L^2 + w_R^2) dt, rad.
+        energy: positive actuator work, J.
+        tracking_rms, tracking_max: axle-centre distance to the waypoint polyline, m.
+        contacts: robot-obstacle contact events (control periods with a contact after one without).
+        steps: physics steps taken.
+        control_dt: control period, s.
+        t, x, y, yaw, left, right, v, omega: the trajectory at the control rate, float64 (n,)
+            each (see `TRAJECTORY_COLUMNS`).
+    """
+
+    success: bool
+    failure: str | None
+    time: float
+    distance: float
+    effort: float
+    energy: float
+    tracking_rms: float
+    tracking_max: float
+    contacts: int
+    steps: int
+    control_dt: float
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """float64 (n, 8), columns `TRAJECTORY_COLUMNS`."""
+        return np.column_stack([getattr(self, c) for c in TRAJECTORY_COLUMNS])
+
+    def save_csv(self, path: str | os.PathLike) -> FilePath:
+        """Write the trajectory as CSV with a header row; atomic (temp file, then rename)."""
+        path = FilePath(path)
+        with atomic_output(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
+            np.savetxt(f, self.trajectory, delimiter=",", fmt="%.17g", header=",".join(TRAJECTORY_COLUMNS),
+                       comments="")
+        return path
+
+    def __repr__(self) -> str:
+        status = "ok" if self.success else f"failed: {self.failure}"
+        return (f"SimResult({status}, {self.time:.1f} s, {self.distance:.2f} m, effort {self.effort:.1f} rad, "
+                f"energy {self.energy:.2f} J, tracking rms {100 * self.tracking_rms:.1f} cm)")
+
+
+def load_trajectory_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a CSV written by `SimResult.save_csv`: column name -> float64 (n,)."""
+    with open(path, encoding="utf-8") as f:
+        names = f.readline().strip().split(",")
+        data = np.loadtxt(f, delimiter=",", ndmin=2)
+    if data.size == 0:
+        data = data.reshape(0, len(names))
+    return {name: data[:, i].copy() for i, name in enumerate(names)}
+
+
+def polyline_distance(points: np.ndarray, waypoints: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """Distance (m) of each of ``points`` (n, 2) to the polyline through ``waypoints`` (m, 2)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    w = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+    if len(w) == 1:
+        return np.hypot(*(points - w[0]).T)
+    a, ab = w[:-1], w[1:] - w[:-1]
+    ab2 = np.maximum((ab * ab).sum(axis=1), 1e-300)
+    out = np.empty(len(points))
+    for i in range(0, len(points), chunk):
+        ap = points[i : i + chunk, None, :] - a[None]
+        t = np.clip((ap * ab).sum(axis=-1) / ab2, 0.0, 1.0)
+        out[i : i + chunk] = np.sqrt(((ap - t[..., None] * ab) ** 2).sum(axis=-1)).min(axis=1)
+    return out
+
+
+def nominal_time(waypoints: np.ndarray, start_yaw: float, speed: float = 0.12, turn_rate: float = 1.2) -> float:
+    """Time (s) to drive the waypoint polyline at ``speed`` m/s plus every heading change (from
+    ``start_yaw`` to the first segment and at each vertex) at ``turn_rate`` rad/s."""
+    w = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+    seg = np.diff(w, axis=0)
+    seg = seg[np.hypot(*seg.T) > 1e-9]
+    if len(seg) == 0:
+        return 0.0
+    angles = np.concatenate([[start_yaw], np.arctan2(seg[:, 1], seg[:, 0])])
+    turns = np.abs((np.diff(angles) + np.pi) % (2 * np.pi) - np.pi)
+    return float(np.hypot(*seg.T).sum() / speed + turns.sum() / turn_rate)
+
+
+def _yaw(qw: float, qx: float, qy: float, qz: float) -> float:
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def simulate(grid_map: GridMap, path: Path, controller, *, timestep: float | None = None,
+             control_hz: float = CONTROL_HZ, time_limit: float | None = None, model: mujoco.MjModel | None = None,
+             stop_on_collision: bool = True) -> SimResult:
+    """Run ``controller`` along ``path`` on ``grid_map`` in MuJoCo.
+
+    Args:
+        grid_map: the map (the scene's shelves and walls).
+        path: the path; its start pose places the robot, its waypoints are the reference.
+        controller: an object with ``reset(waypoints)``, ``__call__(x, y, yaw) -> (left, right)``
+            (rad/s) and a ``done`` attribute, e.g. `control.VectorFieldController`.
+        timestep: physics step, s; None keeps the model's (the scene's default, 0.005 s with
+            implicitfast). A given value is written into ``model.opt.timestep`` (also of a model
+            passed in).
+        control_hz: control rate, Hz; the control period is the nearest whole number of physics
+            steps (20 Hz: 10 steps of 5 ms). 20 Hz keeps the controller's share of the run time
+            small; 50 Hz changes the lars_map1 tracking error by less than 0.1 mm.
+        time_limit: simulated seconds before giving up; None: ``3 * nominal_time + 30``.
+        model: a compiled scene to reuse (from ``compile_scene(grid_map)``); the robot is moved to
+            the start pose in a fresh MjData. None compiles one.
+        stop_on_collision: stop at the first robot-obstacle contact (else count contact events).
+
+    Returns:
+        A `SimResult`.
+    """
+    if model is None:
+        model = compile_scene(grid_map, start=path.start)
+    if timestep is not None:
+        model.opt.timestep = float(timestep)
+    if not control_hz > 0:
+        raise ValueError(f"control_hz must be positive, got {control_hz}")
+    dt = model.opt.timestep
+    nsub = max(1, int(round(1.0 / (control_hz * dt))))
+    control_dt = nsub * dt
+    waypoints = path.waypoints(grid_map)
+    x0, y0 = waypoints[0]
+    yaw0 = path.start.yaw
+    if time_limit is None:
+        speed = getattr(controller, "speed", 0.12)
+        turn_rate = speed / getattr(controller, "lookahead", 0.10)
+        time_limit = 3.0 * nominal_time(waypoints, yaw0, speed, turn_rate) + 30.0
+
+    data = mujoco.MjData(model)
+    set_robot_pose(model, data, float(x0), float(y0), float(yaw0))  # runs mj_forward
+
+    # Indices into the state arrays, found once.
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROBOT_BODY)
+    jfree = int(model.body_jntadr[body])
+    qa, va = int(model.jnt_qposadr[jfree]), int(model.jnt_dofadr[jfree])
+    wheel_j = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in (LEFT_JOINT, RIGHT_JOINT)]
+    lv, rv = (int(model.jnt_dofadr[j]) for j in wheel_j)
+    la, ra = (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in (LEFT_ACTUATOR, RIGHT_ACTUATOR))
+    # Axle centre in the chassis frame: midway between the wheel hinges (projected on the ground plane).
+    rot = data.xmat[body].reshape(3, 3)
+    mid = 0.5 * (data.xanchor[wheel_j[0]] + data.xanchor[wheel_j[1]])
+    ox, oy, _ = rot.T @ (mid - data.xpos[body])
+
+    # Collision lookup: pair[g1, g2] is True for a robot geom against a shelf or wall geom.
+    robot_ids = np.asarray(list(robot_geom_ids(model)), dtype=np.int64)
+    obstacle_ids = np.asarray(list(obstacle_geom_ids(model)), dtype=np.int64)
+    pair = np.zeros((model.ngeom, model.ngeom), dtype=bool)
+    pair[np.ix_(robot_ids, obstacle_ids)] = True
+    pair[np.ix_(obstacle_ids, robot_ids)] = True
+    is_obstacle = np.zeros(model.ngeom, dtype=bool)
+    is_obstacle[obstacle_ids] = True
+    obstacle_set = frozenset(obstacle_ids.tolist())
+
+    qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
+    act_force, act_vel = data.actuator_force, data.actuator_velocity
+    warning_counts = data.warning.number  # a live view of the counters
+    warnings0 = warning_counts.tobytes()
+
+    def state() -> tuple[float, float, float, float, float]:
+        """(x, y, yaw, v, omega) of the axle centre."""
+        px, py = qpos[qa], qpos[qa + 1]
+        qw, qx, qy, qz = qpos[qa + 3], qpos[qa + 4], qpos[qa + 5], qpos[qa + 6]
+        yaw = _yaw(qw, qx, qy, qz)
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Free joint: linear velocity of the body origin in the world frame, angular in the body
+        # frame; the chassis stays level, so the world yaw rate is the body-frame z rate.
+        omega = qvel[va + 5]
+        vx = qvel[va] - omega * (s * ox + c * oy)
+        vy = qvel[va + 1] + omega * (c * ox - s * oy)
+        return px + c * ox - s * oy, py + s * ox + c * oy, yaw, c * vx + s * vy, omega
+
+    controller.reset(waypoints)
+    rows = []
+    x, y, yaw, v, omega = state()
+    rows.append((0.0, x, y, yaw, qvel[lv], qvel[rv], v, omega))
+    step = mujoco.mj_step
+    energy = 0.0
+    failure: str | None = None
+    first_collision: str | None = None
+    contacts = 0
+    in_contact = False
+    steps = 0
+    t0 = data.time
+    success = False
+    while True:
+        left, right = controller(x, y, yaw)
+        if controller.done:
+            success = True
+            break
+        if rows[-1][0] >= time_limit:
+            failure = f"time limit {time_limit:.1f} s reached"
+            break
+        ctrl[la], ctrl[ra] = left, right
+        # One step at a time for the energy: the actuator force jumps when the command changes and
+        # settles within ~20 ms, so sampling the power at the control rate would miss ~5% of it.
+        work = 0.0
+        for _ in range(nsub):
+            step(model, data)
+            power = act_force[la] * act_vel[la] + act_force[ra] * act_vel[ra]
+            if power > 0.0:
+                work += power
+        energy += work * dt
+        steps += nsub
+        x, y, yaw, v, omega = state()
+        rows.append((data.time - t0, x, y, yaw, qvel[lv], qvel[rv], v, omega))
+
+        # MuJoCo checks qpos, qvel and qacc itself at every step (a NaN, inf or huge value raises a
+        # warning and resets the state), so the counters catch a blow-up; the read-out is checked too.
+        if not math.isfinite(x + y + yaw + v + omega):
+            failure = "NaN or inf in the state"
+            break
+        if warning_counts.tobytes() != warnings0:
+            hit = [mujoco.mjtWarning(i).name for i, n in enumerate(data.warning.number) if n]
+            failure = f"MuJoCo warning: {', '.join(hit)}"
+            break
+        touching = False
+        if data.ncon:
+            g = data.contact.geom
+            if not obstacle_set.isdisjoint(g.ravel().tolist()):  # cheap pre-test: wheels on the floor
+                hits = pair[g[:, 0], g[:, 1]]
+                touching = bool(hits.any())
+            if touching:
+                if not in_contact:
+                    contacts += 1
+                if first_collision is None:
+                    g1, g2 = (int(i) for i in g[int(np.argmax(hits))])
+                    obstacle = g2 if is_obstacle[g2] else g1
+                    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, obstacle) or f"geom {obstacle}"
+                    first_collision = f"collision with {name}"
+                if stop_on_collision:
+                    failure = first_collision
+                    break
+        in_contact = touching
+
+    if first_collision is not None and failure != first_collision:
+        # stop_on_collision=False: it touched, then finished or stopped for another reason.
+        failure = first_collision if failure is None else f"{first_collision}; then {failure}"
+    success = success and failure is None
+    traj = np.array(rows, dtype=np.float64)
+    t, xs, ys = traj[:, 0], traj[:, 1], traj[:, 2]
+    traj[:, 3] = np.unwrap(traj[:, 3])
+    speed_norm = np.hypot(traj[:, 4], traj[:, 5])
+    effort = float(np.sum(0.5 * (speed_norm[1:] + speed_norm[:-1]) * np.diff(t))) if len(t) > 1 else 0.0
+    err = polyline_distance(traj[:, 1:3], waypoints)
+    return SimResult(
+        success=success,
+        failure=failure,
+        time=float(t[-1]),
+        distance=float(np.hypot(np.diff(xs), np.diff(ys)).sum()),
+        effort=effort,
+        energy=energy,
+        tracking_rms=float(np.sqrt(np.mean(err**2))),
+        tracking_max=float(err.max()),
+        contacts=contacts,
+        steps=steps,
+        control_dt=control_dt,
+        **{c: traj[:, i].copy() for i, c in enumerate(TRAJECTORY_COLUMNS)},
+    )

@@ -1,0 +1,205 @@
+"""Closed-loop MuJoCo runs against geometry and physics expectations."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from qlmujoco import Path, Pose, parse_map, path_from_actions
+from qlmujoco.control import LOOKAHEAD, SPEED, VectorFieldController, WaypointController
+from qlmujoco.robot import PIONEER_3DX
+from qlmujoco.scene import compile_scene
+from qlmujoco.simulate import (
+    TRAJECTORY_COLUMNS,
+    load_trajectory_csv,
+    nominal_time,
+    polyline_distance,
+    simulate,
+)
+
+OPEN = parse_map("......\n......\n......\n......\n.....1\n", name="open")
+WALLED = parse_map(".....\n.....\n..#..\n.....\n....1\n", name="walled")
+STRIP = parse_map("..........\n.........1\n..........\n", name="strip")
+
+# Kinematic corner cut of a control point d ahead of the axle at a 90-degree corner: the axle's
+# tractrix comes 0.482 d = 4.8 cm off the polyline (see tests/test_control.py). In MuJoCo the
+# wheels lag their commands (~20 ms) and the contacts give a little; allow 1 cm on top.
+CORNER_BOUND = 0.482 * LOOKAHEAD + 0.01
+
+
+@pytest.fixture(scope="module")
+def open_model():
+    return compile_scene(OPEN)
+
+
+@pytest.fixture(scope="module")
+def strip_model():
+    return compile_scene(STRIP)
+
+
+def l_path():
+    # (1,1) -> (3,1) along +x, left turn, -> (3,3) along +y.
+    return path_from_actions(OPEN, Pose(1, 1, 0), [0, 0, 1, 0, 0])
+
+
+def reversal_path():
+    # (1,1) -> (3,1), turn around, back to (1,1), then one cell along +y.
+    return path_from_actions(OPEN, Pose(1, 1, 0), [0, 0, 1, 1, 0, 0, 2, 0])
+
+
+class Constant:
+    """A controller that sends fixed wheel speeds and never finishes."""
+
+    done = False
+
+    def __init__(self, left=0.0, right=0.0):
+        self.cmd = (left, right)
+
+    def reset(self, waypoints):
+        pass
+
+    def __call__(self, x, y, yaw):
+        return self.cmd
+
+
+def test_vector_field_follows_an_l_path(open_model):
+    path = l_path()
+    r = simulate(OPEN, path, VectorFieldController(), model=open_model)
+    assert r.success and r.failure is None and r.contacts == 0
+    assert r.tracking_max < CORNER_BOUND
+    assert r.tracking_rms < 0.015
+    w = path.waypoints(OPEN)
+    cp = np.array([r.x[-1] + LOOKAHEAD * math.cos(r.yaw[-1]), r.y[-1] + LOOKAHEAD * math.sin(r.yaw[-1])])
+    assert np.linalg.norm(cp - w[-1]) <= 0.05 + 1e-9
+    # It starts at the start pose and takes about as long as the control point needs for the 2 m.
+    assert (r.t[0], r.x[0], r.y[0], r.yaw[0]) == pytest.approx((0.0, *w[0], 0.0), abs=1e-3)
+    assert r.time == pytest.approx((2.0 - LOOKAHEAD - 0.05) / SPEED, rel=0.1)
+    assert r.distance == pytest.approx(2.0 - 2 * LOOKAHEAD, abs=0.1)
+
+
+def test_vector_field_follows_a_reversal(open_model):
+    path = reversal_path()
+    r = simulate(OPEN, path, VectorFieldController(), model=open_model)
+    assert r.success and r.contacts == 0
+    # Out to B = (1.75, 0.75) (the axle stops d short of it while turning), then back.
+    assert r.x.max() == pytest.approx(1.75 - LOOKAHEAD, abs=0.02)
+    assert r.yaw.max() > math.pi - 0.3  # it turned around (left) rather than backing up
+    assert r.tracking_max < CORNER_BOUND and r.tracking_rms < 0.015
+
+
+def test_waypoint_controller_reaches_the_end(open_model):
+    for path in (l_path(), reversal_path()):
+        r = simulate(OPEN, path, WaypointController(), model=open_model)
+        assert r.success, r.failure
+        # It heads straight at each next waypoint from 5 cm before the last: larger corner cuts.
+        assert r.tracking_max < 0.10
+
+
+def test_driving_through_a_shelf_is_a_collision():
+    # A path made by hand straight through the obstacle cell (2, 2); a planner would never give it.
+    poses = np.array([(0, 2, 0), (1, 2, 0), (2, 2, 0), (3, 2, 0), (4, 2, 0)], dtype=np.int64)
+    path = Path("manual", Pose(0, 2, 0), np.zeros(4, dtype=np.int8), poses, 0, 0)
+    model = compile_scene(WALLED)
+    r = simulate(WALLED, path, VectorFieldController(), model=model)
+    assert not r.success
+    assert r.failure.startswith("collision with shelf_")
+    assert r.contacts == 1
+    # The shelf face stands 8 cm inside cell (2, 2), x = 1.08 m; the nose is 0.1825 m ahead of the axle.
+    assert r.x[-1] == pytest.approx(1.08 - 0.1825, abs=0.01)
+    # Going on regardless, the robot keeps pushing and the run ends on the time limit, still failed.
+    r = simulate(WALLED, path, VectorFieldController(), model=model, stop_on_collision=False, time_limit=20.0)
+    assert not r.success and r.failure.startswith("collision with shelf_") and r.contacts >= 1
+    assert r.time == pytest.approx(20.0, abs=0.1)
+
+
+def test_at_rest_effort_and_energy_are_zero(strip_model):
+    path = path_from_actions(STRIP, Pose(1, 0, 1), [0, 0])
+    r = simulate(STRIP, path, Constant(), model=strip_model, time_limit=3.0)
+    assert not r.success and r.failure.startswith("time limit")
+    assert r.effort < 1e-3 and r.energy < 1e-6 and r.distance < 1e-3
+
+
+def straight(model, cells):
+    path = path_from_actions(STRIP, Pose(1, 0, 1), [0] * cells)
+    return simulate(STRIP, path, VectorFieldController(), model=model)
+
+
+def test_straight_run_effort_and_energy(strip_model):
+    r_wheel = PIONEER_3DX.wheel_radius
+    short, long = straight(strip_model, 2), straight(strip_model, 8)
+    for r in (short, long):
+        assert r.success and r.tracking_max < 0.005
+        # Both wheels at v / r: sqrt(w_L^2 + w_R^2) = sqrt(2) v / r, so effort = sqrt(2) * distance / r ...
+        assert r.effort == pytest.approx(math.sqrt(2) * r.distance / r_wheel, rel=0.01)
+        # ... = sqrt(2) v / r * T, up to the start and the slow-down at the end.
+        assert r.effort == pytest.approx(math.sqrt(2) * SPEED / r_wheel * r.time, rel=0.05)
+    assert long.effort > 3 * short.effort
+    # Energy: at least the kinetic energy at cruise, 1/2 M v^2 + 2 * 1/2 (I_wheel + armature) (v/r)^2.
+    m = strip_model
+    wheels = [m.body(n).id for n in ("left_wheel", "right_wheel")]
+    dofs = [m.jnt_dofadr[m.joint(n).id] for n in ("left_wheel", "right_wheel")]
+    i_spin = sum(m.body_inertia[b][1] for b in wheels) + sum(m.dof_armature[d] for d in dofs)
+    kinetic = 0.5 * m.body_mass.sum() * SPEED**2 + 0.5 * i_spin * (SPEED / r_wheel) ** 2
+    assert short.energy > kinetic
+    # Cruising works against the wheels' Coulomb friction (rolling resistance): torque tau_f on each
+    # wheel turning distance / r, so the longer run costs 2 tau_f (d_long - d_short) / r more.
+    tau_f = m.dof_frictionloss[dofs]
+    assert tau_f.min() > 0
+    extra = tau_f.sum() * (long.distance - short.distance) / r_wheel
+    assert long.energy - short.energy == pytest.approx(extra, rel=0.05)
+    assert short.energy == pytest.approx(kinetic + tau_f.sum() * short.distance / r_wheel, rel=0.15)
+
+
+def test_nan_commands_are_a_failure(strip_model):
+    path = path_from_actions(STRIP, Pose(1, 0, 1), [0, 0])
+    r = simulate(STRIP, path, Constant(math.nan, 0.0), model=strip_model, time_limit=3.0)
+    assert not r.success and "mjWARN_BADCTRL" in r.failure
+
+
+def test_trajectory_csv_round_trips(open_model, tmp_path):
+    r = simulate(OPEN, l_path(), VectorFieldController(), model=open_model)
+    out = r.save_csv(tmp_path / "run.csv")
+    assert out.read_text().splitlines()[0] == ",".join(TRAJECTORY_COLUMNS)
+    back = load_trajectory_csv(out)
+    assert list(back) == list(TRAJECTORY_COLUMNS)
+    for name in TRAJECTORY_COLUMNS:
+        np.testing.assert_array_equal(back[name], getattr(r, name))
+    assert len(r.t) == pytest.approx(r.time / r.control_dt + 1)
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_compiled_model_is_reusable(open_model):
+    path = l_path()
+    fresh = simulate(OPEN, path, VectorFieldController())  # compiled at the path's start
+    reused = simulate(OPEN, path, VectorFieldController(), model=open_model)  # compiled at (0,0)
+    assert fresh.success and reused.success
+    assert reused.time == pytest.approx(fresh.time, abs=0.1)
+    np.testing.assert_allclose(reused.trajectory[:50], fresh.trajectory[:50], atol=1e-6)
+
+
+def test_control_rate_is_a_whole_number_of_steps(open_model):
+    r = simulate(OPEN, l_path(), VectorFieldController(), model=open_model, control_hz=30.0)
+    assert r.success
+    assert r.control_dt == pytest.approx(7 * open_model.opt.timestep)  # 1/30 s is 6.7 steps of 5 ms
+    assert r.steps == 7 * (len(r.t) - 1)
+
+
+def test_polyline_distance_and_nominal_time():
+    w = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    pts = np.array([[0.5, 0.2], [1.3, 0.5], [2.0, 2.0], [-1.0, 0.0]])
+    np.testing.assert_allclose(polyline_distance(pts, w), [0.2, 0.3, math.sqrt(2), 1.0])
+    # 2 m at 0.12 m/s, a 90-degree turn at the vertex and a 180-degree one at the start, at 1.2 rad/s.
+    assert nominal_time(w, math.pi, 0.12, 1.2) == pytest.approx(2 / 0.12 + (math.pi + math.pi / 2) / 1.2)
+
+
+def test_warnings_are_counted_from_the_start():
+    # A fresh MjData has no warnings; the counters are what simulate compares against.
+    m = compile_scene(OPEN)
+    assert mujoco.MjData(m).warning.number.sum() == 0
+
+
+def test_a_path_without_moves_succeeds_at_once(open_model):
+    path = path_from_actions(OPEN, Pose(2, 2, 1), [1, 1])  # turns only
+    r = simulate(OPEN, path, VectorFieldController(), model=open_model)
+    assert r.success and r.time == 0.0 and r.steps == 0 and len(r.t) == 1
