@@ -79,7 +79,7 @@ def main(argv=None) -> None:
     if "render" in args.section:
         from experiments import benchmark_render
 
-        benchmark_render.main()
+        benchmark_render.main([])
 
 
 if __name__ == "__main__":

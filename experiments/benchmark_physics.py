@@ -9,8 +9,10 @@ shortest 4-connected path (Dijkstra), turning in place before each move. Printed
 * physics alone: the same number of ``mj_step`` calls, in chunks of one control period, with
   constant wheel commands (turning in place at the start cell, so the contacts are the same
   wheels-and-caster-on-the-floor set as while driving);
-* the controller's overhead: closed-loop wall time / physics wall time - 1 (it includes the pose
-  read-out, the contact and NaN checks, the per-step energy sum and the metrics).
+* the controller's cost: the wall time of its calls alone (the run's recorded poses replayed through
+  a fresh controller) as a share of the physics wall time;
+* the whole loop's overhead: closed-loop wall time / physics wall time - 1 (the controller plus the
+  pose read-out, the contact and NaN checks, the per-step energy sum and the metrics).
 
 ``--survey N`` also runs the greedy Dijkstra tour from N random start poses of lars_map1 with each
 controller (and each ``--kf`` gain) and prints success and tracking error.
@@ -69,6 +71,17 @@ def physics_only(model, start_xy_yaw, steps: int, nsub: int, left: float, right:
     return time.perf_counter() - t0
 
 
+def controller_only(path, grid_map, result) -> float:
+    """Wall time (s) of the controller calls of a run: its recorded poses fed to a fresh controller."""
+    ctl = VectorFieldController()
+    ctl.reset(path.waypoints(grid_map))
+    poses = list(zip(result.x.tolist(), result.y.tolist(), result.yaw.tolist()))
+    t0 = time.perf_counter()
+    for x, y, yaw in poses:
+        ctl(x, y, yaw)
+    return time.perf_counter() - t0
+
+
 def bench(repeats: int = 5) -> None:
     grid_map = load_map("lars_map1")
     path = targets_in_order_path(grid_map, Pose(0, 0, 0))
@@ -78,12 +91,13 @@ def bench(repeats: int = 5) -> None:
     spin = ctl.robot.wheel_speeds(0.0, ctl.speed / ctl.lookahead)
     result = simulate(grid_map, path, ctl, model=model)  # warm-up
     nsub = int(round(result.control_dt / model.opt.timestep))
-    loop, phys = [], []
+    loop, phys, ctrl = [], [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
         result = simulate(grid_map, path, VectorFieldController(), model=model)
         loop.append(time.perf_counter() - t0)
         phys.append(physics_only(model, (x0, y0, path.start.yaw), result.steps, nsub, *spin))
+        ctrl.append(controller_only(path, grid_map, result))
     loop_s, phys_s = float(np.median(loop)), float(np.median(phys))
     overheads = [100.0 * (a / b - 1.0) for a, b in zip(loop, phys)]
     print(f"physics   lars_map1, {path.forward_moves} moves from {path.start}, targets in order: {result}")
@@ -93,8 +107,12 @@ def bench(repeats: int = 5) -> None:
           f"(over {repeats} runs, min {min(loop):.3f}, max {max(loop):.3f})")
     print(f"          physics alone: median {phys_s:.3f} s wall, real-time factor {result.time / phys_s:.0f}x "
           f"(min {min(phys):.3f}, max {max(phys):.3f})")
-    print(f"          controller overhead: median {np.median(overheads):.0f}% of the physics steps "
-          f"(per-run pairs: min {min(overheads):.0f}%, max {max(overheads):.0f}%); targets: >= 300x, <= 30%")
+    ctrl_pct = [100.0 * c / b for c, b in zip(ctrl, phys)]
+    print(f"          controller calls: median {np.median(ctrl_pct):.1f}% of the physics steps' time "
+          f"({len(result.t)} calls, {1e6 * np.median(ctrl) / len(result.t):.1f} us each); floor <= 30%")
+    print(f"          whole loop overhead (controller + read-out, checks, per-step energy, metrics): median "
+          f"{np.median(overheads):.0f}% (per-run pairs: min {min(overheads):.0f}%, max {max(overheads):.0f}%); "
+          "real-time floor >= 300x")
     print(f"          tracking error rms {100 * result.tracking_rms:.2f} cm, max {100 * result.tracking_max:.2f} cm; "
           f"effort {result.effort:.1f} rad, energy {result.energy:.2f} J")
 

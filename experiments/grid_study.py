@@ -30,7 +30,7 @@ from qlmujoco.planners import DISPLAY_NAMES, PLANNER_NAMES, plan_ql, planners_fo
 from qlmujoco.qlearning import QLearningConfig, save_table, train
 from qlmujoco.report import PUBLISHED, format_table, plot_paths, plot_training_curve, write_csv, write_json
 
-DEFAULT_SIM_STARTS = 40
+DEFAULT_SIM_STARTS = 100
 SIM_SUMMARY_FIELDS = ("sim_starts", "sim_success_rate", "sim_time_s", "effort_rad", "energy_j", "tracking_rms_m")
 SUMMARY_FIELDS = (
     "planner", "path_length_m", "path_length_m_sd", "turns", "turns_sd", "turns_after_first_move",

@@ -4,7 +4,16 @@ Data flows one way: map (`grid`) -> MDP (`mdp`) -> planner (`qlearning`, `planne
 -> `Path` (`path`) -> scene and controller -> simulation -> metrics -> report.
 """
 
+import os
+import sys
 from importlib.metadata import PackageNotFoundError, version
+
+# Off-screen rendering (qlmujoco.render) needs MuJoCo to pick its OpenGL backend at import time;
+# EGL works with no display and no GPU (Mesa). Set before any module of the package imports mujoco;
+# a value the user set is kept.
+GL_CHOSEN_TOO_LATE = "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ
+"""True when mujoco was imported (with MUJOCO_GL unset) before qlmujoco: it did not choose EGL."""
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 try:
     __version__ = version("qlmujoco")

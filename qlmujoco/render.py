@@ -2,11 +2,10 @@
 
 Off-screen rendering needs an OpenGL context; on a machine without a display that is EGL (on Mesa's
 software rasteriser if there is no GPU). MuJoCo picks its OpenGL backend from the ``MUJOCO_GL``
-environment variable once, when ``mujoco`` is first imported. This module sets
-``MUJOCO_GL=egl`` (unless it is already set) before it imports mujoco, so **import
-qlmujoco.render before anything else imports mujoco** (or export ``MUJOCO_GL=egl`` yourself);
-imported later, the setting comes too late and rendering fails with the message of
-`RendererUnavailable`.
+environment variable once, when ``mujoco`` is first imported. Importing ``qlmujoco`` (any of its
+modules) sets ``MUJOCO_GL=egl`` unless it is already set, before the package imports mujoco, so
+**import qlmujoco before anything else imports mujoco** (or export ``MUJOCO_GL=egl`` yourself);
+otherwise the setting comes too late and rendering fails with the message of `RendererUnavailable`.
 
 A video replays a sequence of ``qpos`` vectors, one per frame, in the scene of `qlmujoco.scene`:
 the robot, the shelves and the target discs from the model, and two overlays drawn as extra
@@ -21,25 +20,21 @@ cores, no GPU), overlays included; ``python -m experiments.benchmark_render`` me
 
 from __future__ import annotations
 
+import contextlib
 import os
-import sys
 
-_GL_SET_TOO_LATE = "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ
-os.environ.setdefault("MUJOCO_GL", "egl")
+from pathlib import Path as FilePath
+from typing import Iterator, Sequence
 
-import contextlib  # noqa: E402
+import imageio.v2 as imageio
+import mujoco
+import numpy as np
 
-from pathlib import Path as FilePath  # noqa: E402
-from typing import Iterator, Sequence  # noqa: E402
-
-import imageio.v2 as imageio  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .files import atomic_output  # noqa: E402
-from .grid import GridMap  # noqa: E402
-from .path import Path  # noqa: E402
-from .scene import LEFT_JOINT, RIGHT_JOINT, ROBOT_BODY, compile_scene  # noqa: E402
+from . import GL_CHOSEN_TOO_LATE
+from .files import atomic_output
+from .grid import GridMap
+from .path import Path
+from .scene import LEFT_JOINT, RIGHT_JOINT, ROBOT_BODY, compile_scene
 
 WIDTH, HEIGHT = 640, 480
 """Default frame size, pixels (ffmpeg's H.264 wants multiples of 16)."""
@@ -73,8 +68,8 @@ def open_renderer(model: mujoco.MjModel, width: int = WIDTH, height: int = HEIGH
     except ValueError:
         raise
     except Exception as exc:  # ImportError, RuntimeError, mujoco.FatalError: no GL context
-        if _GL_SET_TOO_LATE:
-            backend = ("MUJOCO_GL was unset when mujoco was imported, before qlmujoco.render, so "
+        if GL_CHOSEN_TOO_LATE:
+            backend = ("MUJOCO_GL was unset when mujoco was imported, before qlmujoco, so "
                        "mujoco did not choose EGL")
         else:
             backend = f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}"
@@ -82,7 +77,7 @@ def open_renderer(model: mujoco.MjModel, width: int = WIDTH, height: int = HEIGH
             f"cannot create an off-screen OpenGL context ({backend}): {exc}. "
             "Headless rendering needs EGL with Mesa's drivers (Debian/Ubuntu: "
             "apt-get install libegl1 libgl1-mesa-dri), and MUJOCO_GL=egl set before mujoco is "
-            "first imported (import qlmujoco.render first, or export MUJOCO_GL=egl)."
+            "first imported (import qlmujoco first, or export MUJOCO_GL=egl)."
         ) from exc
     try:
         yield renderer
