@@ -22,10 +22,11 @@ stays in contact and is. MuJoCo itself checks qpos, qvel and qacc at every step 
 value over 1e10 raises a warning and resets the state), so the warning counters catch a blow-up
 within the period in which it happens.
 
-Energy in this model: the robot has no joint damping and no rolling resistance, so driving at a
-constant speed costs no work; the energy is the kinetic energy of every speed-up and turn (about
-0.083 J to reach 0.12 m/s) plus contact losses, and it grows with the number of starts, stops and
-turns, not with distance. Pushing against a shelf dissipates a lot (wheel slip at the 2 N m limit).
+Energy in this model: the wheel hinges carry Coulomb friction standing for rolling resistance and
+gearbox loss (``frictionloss``, see models/pioneer3dx/README.md), so driving costs about
+2 tau_f / r = 1.3 J per metre, turning in place costs the same per radian of wheel rotation, and
+each speed-up adds its kinetic energy (about 0.083 J to reach 0.12 m/s). Pushing against a shelf
+dissipates a lot (wheel slip at the 2 N m limit).
 
 Metrics (`SimResult`), from samples taken at the control rate (trapezoidal rule) except energy:
 
