@@ -32,22 +32,10 @@ import numpy as np
 
 from qlmujoco import Pose, load_map, path_from_actions
 from qlmujoco.control import K_F, VectorFieldController, WaypointController
-from qlmujoco.grid import HEADING_DCOL, HEADING_DROW
 from qlmujoco.scene import LEFT_ACTUATOR, RIGHT_ACTUATOR, compile_scene, set_robot_pose
+from qlmujoco.planners import drive_cells
 from qlmujoco.search import DIJKSTRA, shortest_path
 from qlmujoco.simulate import CONTROL_HZ, simulate
-
-
-def actions_through(cells, heading: int) -> list[int]:
-    """Actions (0 forward, 1 left, 2 right) that drive through consecutive 4-connected ``cells``
-    from ``heading``, turning in place the short way first (a reversal is two left turns)."""
-    actions = []
-    for (r0, c0), (r1, c1) in zip(cells[:-1], cells[1:]):
-        want = next(h for h in range(4) if (HEADING_DROW[h], HEADING_DCOL[h]) == (r1 - r0, c1 - c0))
-        diff = (want - heading) % 4
-        actions += {0: [], 1: [1], 2: [1, 1], 3: [2]}[diff] + [0]
-        heading = want
-    return actions
 
 
 def targets_in_order_path(grid_map, start: Pose):
@@ -56,7 +44,8 @@ def targets_in_order_path(grid_map, start: Pose):
     for goal in grid_map.targets:
         leg = shortest_path(DIJKSTRA, grid_map.obstacles, cells[-1][0], cells[-1][1], goal[0], goal[1])
         cells += [(int(r), int(c)) for r, c in leg[1:]]
-    return path_from_actions(grid_map, start, actions_through(cells, start.heading), planner="dijkstra-in-order")
+    actions, _ = drive_cells(np.asarray(cells, dtype=np.int64), start.heading)
+    return path_from_actions(grid_map, start, actions, planner="dijkstra-in-order")
 
 
 def physics_only(model, start_xy_yaw, steps: int, nsub: int, left: float, right: float) -> float:

@@ -118,7 +118,7 @@ def _greedy_tour(method, obstacles, targets, start_r, start_c):
 
 
 @numba.njit(cache=True)
-def _drive_cells(cells, heading):
+def drive_cells(cells, heading):
     """Actions and poses that drive through consecutive 4-connected ``cells`` from ``heading``,
     turning in place before each move (left for +90 and 180 degrees, right for -90)."""
     n = cells.shape[0]
@@ -161,7 +161,7 @@ def plan_greedy(grid_map: GridMap, start: Pose, search: str = "dijkstra") -> Pat
     cells, ok = _greedy_tour(SEARCHES[search], grid_map.obstacles, targets, start.row, start.col)
     if not ok:
         return _failed(search, start, "a target cannot be reached")
-    actions, poses = _drive_cells(cells, start.heading)
+    actions, poses = drive_cells(cells, start.heading)
     return Path(search, start, actions, poses, (1 << grid_map.n_targets) - 1, 0, None)
 
 
