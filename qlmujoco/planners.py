@@ -2,11 +2,13 @@
 
 * ``ql``: greedy rollout of a trained Q-table (dissertation 2.2.2).
 * ``dijkstra``, ``astar``, ``bfs``: the dissertation's greedy baselines: from the current cell go
-  to the unvisited target nearest in straight-line distance (ties: lower target number), along a
-  shortest 4-connected path found by that search, and repeat. A target crossed on the way counts
-  as visited, as it does in the MDP. The path is executed from the start pose: the robot turns in
-  place (the shorter way; a reversal is two left turns) before each move, so the initial rotation
-  is part of the path.
+  to the unvisited target nearest in straight-line distance, along a shortest 4-connected path
+  found by that search, and repeat. Equally near targets go in order of the larger (row, col):
+  this reproduces the published Dijkstra and BFS rows of Tables 2 and 3 exactly, where breaking
+  ties by target number does not on map 2. A target crossed on the way counts as visited, as it
+  does in the MDP. The path is executed from the start pose: the robot turns in place (the
+  shorter way; a reversal is two left turns) before each move, so the initial rotation is part
+  of the path.
 * ``optimal``: the exact minimum of the cost the reward encodes (`exact.optimal_actions`).
 
 `planners_for` prepares all of them for one map, so that planning time excludes table loading and
@@ -95,7 +97,9 @@ def _greedy_tour(method, obstacles, targets, start_r, start_c):
         for i in range(k):
             if not visited[i]:
                 d = (targets[i, 0] - r) ** 2 + (targets[i, 1] - c) ** 2
-                if d < best_d:
+                if d < best_d or (
+                    d == best_d and (targets[i, 0], targets[i, 1]) > (targets[best, 0], targets[best, 1])
+                ):
                     best, best_d = i, d
         leg = shortest_path(method, obstacles, r, c, targets[best, 0], targets[best, 1])
         if leg.shape[0] == 0:

@@ -251,21 +251,20 @@ def simulate(grid_map: GridMap, path: Path, controller, *, timestep: float | Non
 
     def state() -> tuple[float, float, float, float, float]:
         """(x, y, yaw, v, omega) of the axle centre."""
-        px, py = qpos[qa], qpos[qa + 1]
-        qw, qx, qy, qz = qpos[qa + 3], qpos[qa + 4], qpos[qa + 5], qpos[qa + 6]
+        px, py, _, qw, qx, qy, qz = qpos[qa : qa + 7].tolist()  # Python floats: cheaper arithmetic
+        vx, vy, _, _, _, omega = qvel[va : va + 6].tolist()
         yaw = _yaw(qw, qx, qy, qz)
         c, s = math.cos(yaw), math.sin(yaw)
         # Free joint: linear velocity of the body origin in the world frame, angular in the body
         # frame; the chassis stays level, so the world yaw rate is the body-frame z rate.
-        omega = qvel[va + 5]
-        vx = qvel[va] - omega * (s * ox + c * oy)
-        vy = qvel[va + 1] + omega * (c * ox - s * oy)
+        vx -= omega * (s * ox + c * oy)
+        vy += omega * (c * ox - s * oy)
         return px + c * ox - s * oy, py + s * ox + c * oy, yaw, c * vx + s * vy, omega
 
     controller.reset(waypoints)
     rows = []
     x, y, yaw, v, omega = state()
-    rows.append((0.0, x, y, yaw, qvel[lv], qvel[rv], v, omega))
+    rows.append((0.0, x, y, yaw, qvel.item(lv), qvel.item(rv), v, omega))
     step = mujoco.mj_step
     energy = 0.0
     failure: str | None = None
@@ -289,13 +288,13 @@ def simulate(grid_map: GridMap, path: Path, controller, *, timestep: float | Non
         work = 0.0
         for _ in range(nsub):
             step(model, data)
-            power = act_force[la] * act_vel[la] + act_force[ra] * act_vel[ra]
+            power = act_force.item(la) * act_vel.item(la) + act_force.item(ra) * act_vel.item(ra)
             if power > 0.0:
                 work += power
         energy += work * dt
         steps += nsub
         x, y, yaw, v, omega = state()
-        rows.append((data.time - t0, x, y, yaw, qvel[lv], qvel[rv], v, omega))
+        rows.append((data.time - t0, x, y, yaw, qvel.item(lv), qvel.item(rv), v, omega))
 
         # MuJoCo checks qpos, qvel and qacc itself at every step (a NaN, inf or huge value raises a
         # warning and resets the state), so the counters catch a blow-up; the read-out is checked too.

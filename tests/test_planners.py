@@ -145,6 +145,39 @@ def test_greedy_goes_to_the_nearest_target_first():
     assert path.cells()[:3] == [(0, 0), (0, 1), (0, 2)]
 
 
+def test_greedy_breaks_straight_line_ties_towards_the_larger_row_then_column():
+    # From (2, 2) the targets at (0, 0) and (4, 4) are equally near; (4, 4) goes first whatever its number.
+    for text, first in (("1....\n.....\n.....\n.....\n....2\n", (4, 4)), ("2....\n.....\n.....\n.....\n....1\n", (4, 4))):
+        path = plan_greedy(parse_map(text), Pose(2, 2, 0), "bfs")
+        cells = path.cells()
+        assert cells.index(first) < cells.index((0, 0))
+    path = plan_greedy(parse_map("1...2\n"), Pose(0, 2, 1), "bfs")  # same row: the larger column
+    assert path.cells()[:3] == [(0, 2), (0, 3), (0, 4)]
+
+
+@pytest.mark.parametrize(
+    "map_name, length_cells, turns, bfs_turns",
+    [("lars_map1", (14.19, 1.15), (9.65, 1.89), (9.28, 1.58)), ("lars_map2", (15.44, 1.35), (9.19, 1.58), (8.80, 1.85))],
+)
+def test_greedy_baselines_reproduce_the_published_tables(map_name, length_cells, turns, bfs_turns):
+    # Tables 2 and 3 of the dissertation: Dijkstra length counted in cells including the start
+    # (maps.md), turns ignoring the start heading, averaged over the free start cells.
+    grid_map = load_map(map_name)
+    weights = build_mdp(grid_map).weights
+    rows = {search: [] for search in ("dijkstra", "bfs")}
+    for cell in grid_map.free_cells:
+        for search in rows:
+            m = path_metrics(plan_greedy(grid_map, Pose(int(cell[0]), int(cell[1]), 0), search), 0.5, weights)
+            rows[search].append((m.length_m + 0.5, m.turns_after_first_move))
+    dijkstra, bfs = np.array(rows["dijkstra"]), np.array(rows["bfs"])
+    assert dijkstra[:, 0].mean() == pytest.approx(length_cells[0], abs=0.006)
+    assert dijkstra[:, 0].std(ddof=1) == pytest.approx(length_cells[1], abs=0.006)
+    assert dijkstra[:, 1].mean() == pytest.approx(turns[0], abs=0.006)
+    assert dijkstra[:, 1].std(ddof=1) == pytest.approx(turns[1], abs=0.006)
+    assert bfs[:, 1].mean() == pytest.approx(bfs_turns[0], abs=0.006)
+    assert bfs[:, 1].std(ddof=1) == pytest.approx(bfs_turns[1], abs=0.006)
+
+
 def test_greedy_executes_the_initial_rotation():
     grid_map = parse_map("...\n..1\n")
     path = plan_greedy(grid_map, Pose(0, 1, 3), "dijkstra")  # facing -y, the target is at +x/+y
