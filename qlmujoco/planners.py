@@ -66,19 +66,28 @@ def _path_from_states(mdp: MDP, planner: str, start: Pose, actions, states, coll
     return Path(planner, start, actions, poses, int(states[-1]) % mdp.n_masks, collisions, failure)
 
 
+@numba.njit(cache=True)
+def _ql_rollout(next_state, collision, terminal, q, s0, max_steps, n_masks, cols):
+    """Greedy rollout of ``q`` from ``s0`` in one compiled call: (actions, poses, final state, status)."""
+    states = np.empty(max_steps + 1, dtype=np.int64)
+    actions = np.empty(max_steps, dtype=np.int8)
+    n, status = greedy_rollout(next_state, collision, terminal, q, s0, max_steps, states, actions)
+    return actions[:n].copy(), _poses_of_states(states[: n + 1], n_masks, cols), states[n], status
+
+
 def plan_ql(mdp: MDP, q: np.ndarray, start: Pose, max_steps: int = 200) -> Path:
     """Greedy rollout of ``q`` from ``start``; fails cleanly if the policy collides, cycles or
     runs past ``max_steps``."""
     reason = _cut_off(mdp.grid_map, start)
     if reason:
         return _failed("ql", start, reason)
-    states = np.empty(max_steps + 1, dtype=np.int64)
-    actions = np.empty(max_steps, dtype=np.int8)
-    s0 = mdp.start_state(start.row, start.col, start.heading)
-    n, status = greedy_rollout(mdp.next_state, mdp.collision, mdp.terminal, q, s0, max_steps, states, actions)
+    k = mdp.grid_map.target_index(start.cell)  # _cut_off has checked the cell and heading
+    s0 = mdp.encode(start.row, start.col, start.heading, 0 if k is None else 1 << k)
+    actions, poses, final, status = _ql_rollout(
+        mdp.next_state, mdp.collision, mdp.terminal, q, s0, max_steps, mdp.n_masks, mdp.grid_map.cols
+    )
     failure = None if status == ROLLOUT_OK else ROLLOUT_REASONS[status]
-    collisions = int(status == ROLLOUT_COLLISION)
-    return _path_from_states(mdp, "ql", start, actions[:n].copy(), states[: n + 1], collisions, failure)
+    return Path("ql", start, actions, poses, int(final) % mdp.n_masks, int(status == ROLLOUT_COLLISION), failure)
 
 
 @numba.njit(cache=True)
