@@ -81,8 +81,7 @@ def plan_ql(mdp: MDP, q: np.ndarray, start: Pose, max_steps: int = 200) -> Path:
     reason = _cut_off(mdp.grid_map, start)
     if reason:
         return _failed("ql", start, reason)
-    k = mdp.grid_map.target_index(start.cell)  # _cut_off has checked the cell and heading
-    s0 = mdp.encode(start.row, start.col, start.heading, 0 if k is None else 1 << k)
+    s0 = mdp.start_state(start.row, start.col, start.heading)
     actions, poses, final, status = _ql_rollout(
         mdp.next_state, mdp.collision, mdp.terminal, q, s0, max_steps, mdp.n_masks, mdp.grid_map.cols
     )

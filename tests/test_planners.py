@@ -147,10 +147,9 @@ def test_greedy_goes_to_the_nearest_target_first():
 
 def test_greedy_breaks_straight_line_ties_towards_the_larger_row_then_column():
     # From (2, 2) the targets at (0, 0) and (4, 4) are equally near; (4, 4) goes first whatever its number.
-    for text, first in (("1....\n.....\n.....\n.....\n....2\n", (4, 4)), ("2....\n.....\n.....\n.....\n....1\n", (4, 4))):
-        path = plan_greedy(parse_map(text), Pose(2, 2, 0), "bfs")
-        cells = path.cells()
-        assert cells.index(first) < cells.index((0, 0))
+    for text in ("1....\n.....\n.....\n.....\n....2\n", "2....\n.....\n.....\n.....\n....1\n"):
+        cells = plan_greedy(parse_map(text), Pose(2, 2, 0), "bfs").cells()
+        assert cells.index((4, 4)) < cells.index((0, 0))
     path = plan_greedy(parse_map("1...2\n"), Pose(0, 2, 1), "bfs")  # same row: the larger column
     assert path.cells()[:3] == [(0, 2), (0, 3), (0, 4)]
 
