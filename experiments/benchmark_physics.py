@@ -5,11 +5,11 @@ shortest 4-connected path (Dijkstra), turning in place before each move. Printed
 ``--repeats`` runs, each with wall-clock and CPU time (``time.process_time``; on a shared machine
 the CPU time is the fairer figure), real-time factor = simulated time / time of the whole call:
 
-* the closed loop (`simulate`, vector-field controller, 20 Hz control, 5 ms implicitfast physics)
+* the closed loop (`simulate`, vector-field controller, 20 Hz control, 10 ms implicitfast physics)
   three times, adding one part of the model at a time, with the cost of each in us per step:
-  the contact model without tyre scrub (condim 3 wheels, frictionless caster, pyramidal cones)
-  and no drive loop; + tyre scrub and caster friction; + the firmware drive loop (the whole
-  model, floor 300x). The drive-train energy is part of every run (a row copy per step, one
+  the contact model without tyre scrub (no scrub tendon, frictionless condim-1 caster, pyramidal
+  cones) and no drive loop; + tyre scrub (the tendon) and caster friction, elliptic cones; + the
+  firmware drive loop (the whole model, floor 300x). The drive-train energy is part of every run (a row copy per step, one
   vectorised evaluation at the end; its cost is printed too);
 * physics alone: the same number of ``mj_step`` calls, in chunks of one control period, with
   constant wheel commands (turning in place at the start cell);
@@ -24,7 +24,7 @@ controller (and each ``--kf`` gain) and prints success and tracking error.
 Run single-threaded (MuJoCo steps on the calling thread; the numpy work is tiny)::
 
     python -m experiments.benchmark_physics [--repeats 5] [--survey 24 --kf 5 10 20 40]
-        [--timesteps 0.0025 0.005 0.01]
+        [--timesteps 0.000625 0.0025 0.005 0.01]
 """
 
 from __future__ import annotations
@@ -87,10 +87,9 @@ CLOSED_LOOP_FLOOR = 300.0
 
 
 def _old_contacts(model) -> None:
-    """Switch a compiled scene back to the contact model without tyre scrub: condim 3 wheels and a
+    """Switch a compiled scene back to the contact model without tyre scrub: no scrub tendon, a
     frictionless condim-1 caster, pyramidal cones, impratio 1."""
-    for name in ("left_wheel_collision", "right_wheel_collision"):
-        model.geom_condim[model.geom(name).id] = 3
+    model.tendon_frictionloss[model.tendon("tyre_scrub").id] = 0.0
     caster = model.geom("caster_collision").id
     model.geom_condim[caster] = 1
     model.geom_friction[caster] = 0.0
@@ -122,7 +121,7 @@ def bench(repeats: int = 5) -> None:
     x0, y0 = path.waypoints(grid_map)[0]
     variants = [
         ("old contacts (condim 3, frictionless caster), no drive loop", old, DriveLoop.ideal()),
-        ("+ tyre scrub, caster friction (condim 4, elliptic cones)", full, DriveLoop.ideal()),
+        ("+ tyre scrub (tendon), caster friction, elliptic cones", full, DriveLoop.ideal()),
         ("+ firmware drive loop (ramps every step, latency): the whole model", full, DriveLoop()),
     ]
     result = simulate(grid_map, path, VectorFieldController(), model=full)  # warm-up
@@ -158,7 +157,7 @@ def bench(repeats: int = 5) -> None:
           + ("" if share <= 30 else "  << OVER THE 30% CEILING"))
     t0 = time.process_time()
     for _ in range(20):
-        run_energy(np.ones((result.steps, 2)), np.ones((result.steps, 2)), 0.005, result.time)
+        run_energy(np.ones((result.steps, 2)), np.ones((result.steps, 2)), full.opt.timestep, result.time)
     print(f"          drive-train energy of the whole run, vectorised after it: "
           f"{1e3 * (time.process_time() - t0) / 20:.2f} ms CPU")
     print(f"          {result}")
@@ -228,7 +227,7 @@ def _cli(argv: list[str] | None = None) -> None:
     ap.add_argument("--survey", type=int, default=0, metavar="N", help="also survey N random start poses")
     ap.add_argument("--kf", type=float, nargs="+", default=[K_F], help=f"gains for the survey (default {K_F:g})")
     ap.add_argument("--timesteps", type=float, nargs="+", metavar="S",
-                    help="also run the tour at these physics time steps, s (e.g. 0.0025 0.005 0.01)")
+                    help="also run the tour at these physics time steps, s (e.g. 0.000625 0.0025 0.005 0.01)")
     args = ap.parse_args(argv)
     main(args.repeats, args.survey, args.kf)
     if args.timesteps:

@@ -1,7 +1,8 @@
 """Energy from wheel to battery: the drive train of the Pioneer 3-DX, and the scene's friction.
 
-MuJoCo gives, at every physics step, each wheel's joint torque ``tau`` (N m, the velocity
-actuator's force) and speed ``w`` (rad/s). `wheel_power` turns them into what the battery pays,
+MuJoCo gives, at every physics step, each wheel's joint torque ``tau`` (N m, the torque the
+velocity actuator applied over the step, `applied_torque`) and speed ``w`` (rad/s, the speed at
+the end of the step, the one the implicit integrator turns the wheel by). `wheel_power` turns them into what the battery pays,
 per wheel, with a brushed DC motor behind a gearbox and a PWM driver:
 
 * motor speed ``w_m = G w`` (gear ratio G);
@@ -112,6 +113,38 @@ def wheel_power(torque, speed, drive_train: DriveTrain = PIONEER_DRIVE_TRAIN) ->
     return torque * speed, battery
 
 
+def applied_torque(force, speed_before, speed_after, damping, force_range) -> np.ndarray:
+    """The torque a velocity servo really applied over each physics step of an implicit integrator.
+
+    MuJoCo reports a velocity actuator's force at the start of a step, ``kv (ctrl - w_i)``
+    (``actuator_force``, the ``actuatorfrc`` sensor). The ``implicit`` and ``implicitfast``
+    integrators treat that force's velocity term implicitly: they solve ``(M + h kv) a = f`` for
+    the acceleration, so over the step the joint feels ``kv (ctrl - w_(i+1)) = force - kv (w_(i+1) - w_i)``
+    (MuJoCo documentation, "Computation: Numerical integration"; the same finding in MuJoCo's
+    discussion #3652). A clamped force (at an end of ``forcerange``) has no velocity derivative
+    and is applied as reported; `tests/test_energy.py` checks both cases against the momentum a
+    bare wheel gains in a step. During a ramp the reported force
+    leads the applied one by ``kv h`` times the wheel's angular acceleration: 0.12 N m at 5 ms
+    for the Pioneer's 0.3 m/s^2, enough to make the copper loss 10 % too high.
+
+    Args:
+        force: reported actuator forces, N m, one row per step (any shape matching the others).
+        speed_before, speed_after: joint speeds at the start and the end of each step, rad/s.
+        damping: the servos' implicit damping kv, N m s/rad (0 for an explicit integrator: the
+            reported force is then the applied one).
+        force_range: (low, high) force limits, N m, broadcast against ``force``
+            (``(-inf, inf)`` for an unlimited actuator).
+
+    Returns:
+        The applied torque, N m, shaped like ``force``.
+    """
+    force = np.asarray(force, dtype=np.float64)
+    low, high = (np.asarray(v, dtype=np.float64) for v in force_range)
+    clamped = (force <= low) | (force >= high)
+    corrected = force - np.asarray(damping, dtype=np.float64) * (np.asarray(speed_after) - np.asarray(speed_before))
+    return np.where(clamped, force, corrected)
+
+
 @dataclass(frozen=True)
 class RunEnergy:
     """Energy of one run, J, and its mean battery power, W (see the module docstring)."""
@@ -158,14 +191,17 @@ class Friction:
             Applied as Coulomb friction at each wheel hinge, ``c_rr * WHEEL_LOAD * wheel radius``
             N m (``frictionloss``): the same torque rolling would cost, at a hinge, not at the
             contact, because MuJoCo's rolling friction needs condim 6 (slower and softer).
-        tyre_torsional: torsional friction of each drive wheel's contact, m (MuJoCo condim 4: the
-            contact resists spinning about its normal with torque ``tyre_torsional * normal force``).
-            It is the tyre scrub of a turn in place: a patch of radius a with sliding friction mu
-            gives ``(2/3) mu a``.
+        tyre_torsional: torsional friction of each drive wheel's contact, m: the contact resists
+            spinning about its normal with ``tyre_torsional * normal force`` N m. It is the tyre
+            scrub of a turn in place: a patch of radius a with sliding friction mu gives
+            ``(2/3) mu a``.
         caster_rolling_resistance: the caster's rolling resistance, as sliding friction of its
             frictionless-otherwise sphere (a swivel caster resists motion in any direction with
             ``c * normal force`` once swivelled).
-        caster_torsional: the caster's swivel and tyre-scrub resistance to yawing, m (condim 4).
+        caster_torsional: the caster's swivel and tyre-scrub resistance to yawing, m.
+
+    Both torsional terms act together as `scrub_torque`, the Coulomb friction of the
+    ``tyre_scrub`` tendon in pioneer3dx.xml (the yaw angle, through the wheels).
     """
 
     rolling_resistance: float = 0.015
@@ -182,6 +218,12 @@ class Friction:
     def wheel_frictionloss(self, wheel_radius: float) -> float:
         """The wheel hinge's Coulomb friction torque, N m."""
         return self.rolling_resistance * WHEEL_LOAD * wheel_radius
+
+    def scrub_torque(self) -> float:
+        """The moment that resists the robot yawing, N m: each contact's torsional friction
+        times its static load, summed over both tyres and the caster (the ``tyre_scrub``
+        tendon's ``frictionloss``)."""
+        return 2.0 * self.tyre_torsional * WHEEL_LOAD + self.caster_torsional * CASTER_LOAD
 
 
 PIONEER_FRICTION = Friction()

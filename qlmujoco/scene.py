@@ -61,10 +61,9 @@ DEFAULT_CLEARANCE = 0.08
 walls, m. 0.25 + 0.08 = 0.33 m > SWEEP_RADIUS = 0.2725 m, a margin of 5.75 cm."""
 DEFAULT_SHELF_HEIGHT = 0.5
 """Height of shelves and walls, m."""
-DEFAULT_TIMESTEP = 0.005
-"""Physics time step, s (integrator implicitfast). The lars_map1 scene steps in about 7 us on one
-core (700x real time idle; 345x to 690x measured on a loaded shared machine); see
-models/pioneer3dx/README.md."""
+DEFAULT_TIMESTEP = 0.01
+"""Physics time step, s (integrator implicitfast). Every metric of the lars_map1 benchmark tour
+is within 1.5 % of its value at 0.625 ms (models/pioneer3dx/README.md, "Time step")."""
 WALL_THICKNESS = 0.1
 """Thickness of the boundary walls, m."""
 
@@ -364,17 +363,15 @@ def add_floor_material(spec: mujoco.MjSpec, cell_size: float) -> None:
 
 
 def load_robot_spec(friction: Friction = PIONEER_FRICTION) -> mujoco.MjSpec:
-    """``pioneer3dx.xml`` as a spec, with ``friction`` written into the wheel hinges and the
-    wheel and caster collision geoms (condim 4: sliding and torsional friction)."""
+    """``pioneer3dx.xml`` as a spec, with ``friction`` written into the wheel hinges
+    (rolling resistance), the caster's sliding friction and the ``tyre_scrub`` tendon."""
     spec = mujoco.MjSpec.from_file(str(ROBOT_XML))
     for side in ("left", "right"):
         wheel = spec.geom(f"{side}_wheel_collision")
         spec.joint(f"{side}_wheel").frictionloss = friction.wheel_frictionloss(wheel.size[0])
-        wheel.condim = 4
-        wheel.friction = [wheel.friction[0], friction.tyre_torsional, 0.0]
     caster = spec.geom("caster_collision")
-    caster.condim = 4
-    caster.friction = [friction.caster_rolling_resistance, friction.caster_torsional, 0.0]
+    caster.friction = [friction.caster_rolling_resistance, 0.0, 0.0]
+    spec.tendon("tyre_scrub").frictionloss = friction.scrub_torque()
     return spec
 
 

@@ -64,7 +64,7 @@ import mujoco
 import numpy as np
 
 from .drive import PIONEER_DRIVE_LOOP, DriveLoop, DriveLoopState
-from .energy import PIONEER_DRIVE_TRAIN, DriveTrain, RunEnergy, run_energy
+from .energy import PIONEER_DRIVE_TRAIN, DriveTrain, RunEnergy, applied_torque, run_energy
 from .files import atomic_output
 from .grid import GridMap
 from .path import Path
@@ -279,9 +279,11 @@ WHEEL_SENSORS = ("left_wheel_torque", "right_wheel_torque", "left_wheel_speed", 
 
 
 class _WheelLog:
-    """Both wheels' actuator torque (N m) and speed (rad/s) after each physics step, in a buffer
-    that grows when full. The four sensors are adjacent in ``data.sensordata``: one row copy per
-    step, done in the step loop itself (``log.buf[log.n] = log.source``)."""
+    """Both wheels' reported actuator torque (N m) and speed (rad/s) at the start of each physics
+    step, in a buffer that grows when full. The four sensors are adjacent in ``data.sensordata``:
+    one row copy per step, done in the step loop itself (``log.buf[log.n] = log.source``).
+    `arrays` turns them into the torque the integrator applied and the speed it turned the wheel
+    at (`energy.applied_torque`)."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
         adr = [int(model.sensor_adr[model.sensor(name).id]) for name in WHEEL_SENSORS]
@@ -290,6 +292,11 @@ class _WheelLog:
         self.source = data.sensordata[adr[0] : adr[0] + 4]
         self.buf = np.empty((4096, 4))
         self.n = 0
+        acts = [model.actuator(name).id for name in (LEFT_ACTUATOR, RIGHT_ACTUATOR)]
+        self.damping, self.force_range = servo_damping(model, acts)
+        joints = model.actuator_trnid[acts, 0]
+        self.dofs = model.jnt_dofadr[joints]
+        self.qvel = data.qvel
 
     def reserve(self, k: int) -> np.ndarray:
         """Make room for ``k`` more rows; returns the buffer to write them into."""
@@ -298,9 +305,25 @@ class _WheelLog:
         return self.buf
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(torque, speed), each (n_steps, 2) with columns (left, right)."""
+        """(applied torque, speed at the end of the step), each (n_steps, 2), columns (left,
+        right); call it while ``data`` still holds the state after the last step."""
         b = self.buf[: self.n]
-        return b[:, :2], b[:, 2:]
+        force, before = b[:, :2], b[:, 2:]
+        after = np.vstack([before[1:], self.qvel[self.dofs][None]]) if self.n else before
+        return applied_torque(force, before, after, self.damping, self.force_range), after
+
+
+def servo_damping(model: mujoco.MjModel, actuators) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """The implicit damping kv (N m s/rad) of velocity actuators ``actuators`` under the model's
+    integrator (0 for Euler and RK4, which apply the reported force), and their force limits
+    (low, high), N m, for `energy.applied_torque`."""
+    acts = np.asarray(actuators, dtype=np.int64)
+    implicit = model.opt.integrator in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+    damping = -model.actuator_biasprm[acts, 2] if implicit else np.zeros(len(acts))
+    limited = model.actuator_forcelimited[acts].astype(bool)
+    low = np.where(limited, model.actuator_forcerange[acts, 0], -np.inf)
+    high = np.where(limited, model.actuator_forcerange[acts, 1], np.inf)
+    return damping, (low, high)
 
 
 REST_SPEED = 0.01
@@ -407,7 +430,7 @@ def _run(grid_map, path, controller, model, control_hz, time_limit, stop_on_coll
             if (loop.idle and abs(wl) < REST_SPEED and abs(wr) < REST_SPEED) or t - done_at >= SETTLE_LIMIT:
                 success = True
                 break
-        elif t >= time_limit:
+        elif t >= time_limit - 0.5 * dt:  # the clock is a sum of steps: 200 x 0.05 s < 10 s
             failure = f"time limit {time_limit:.1f} s reached"
             break
         _control_period(model, data, (la, ra), loop.command(left, right), wheels, nsub)

@@ -100,7 +100,10 @@ def test_turn_rate_ramps_and_the_yaw_rate_is_capped(strip_model):
     loop = DriveLoop(latency=0.0)
     r = simulate(STRIP, still_path(), Body(0.0, 10.0), model=strip_model, time_limit=5.0, drive_loop=loop)
     cap = math.radians(300.0)
-    assert r.omega.max() < cap * 1.01 and r.omega[-20:].mean() > 0.95 * cap
+    # The rate settles under the cap (0.5 % under: the servos give way to the scrub). At the end
+    # of the ramp the measured rate runs up to 2 % ahead of the setpoint at the 10 ms step (0.5 %
+    # at 2.5 ms: the soft contacts' creep), so the ceiling on its peak is 3 %.
+    assert r.omega.max() < cap * 1.03 and 0.95 * cap < r.omega[-20:].mean() < cap
     # 100 deg/s^2 takes 3 s to reach 300 deg/s.
     t_half = r.t[np.argmax(r.omega >= cap / 2)]
     assert t_half == pytest.approx(0.5 * cap / loop.angular_accel, abs=0.1)

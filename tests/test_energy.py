@@ -11,8 +11,10 @@ from qlmujoco.energy import (
     CASTER_LOAD,
     PIONEER_DRIVE_TRAIN,
     WHEEL_LOAD,
+    PIONEER_FRICTION,
     DriveTrain,
     Friction,
+    applied_torque,
     motor_current,
     run_energy,
     wheel_power,
@@ -179,20 +181,82 @@ def test_static_loads_match_the_contact_forces(strip_model):
     assert normal["caster_collision"] == pytest.approx(CASTER_LOAD, rel=0.01)
 
 
+_BARE_WHEEL = """<mujoco><option timestep="{dt}" integrator="{integrator}" gravity="0 0 0"/>
+<worldbody><body><joint name="j" type="hinge" axis="0 1 0" armature="0.01"/>
+<geom type="sphere" size="0.1" mass="0.5" contype="0" conaffinity="0"/></body></worldbody>
+<actuator><velocity joint="j" kv="10" forcerange="-2 2"/></actuator></mujoco>"""
+
+
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit", "Euler"])
+@pytest.mark.parametrize("ctrl", [0.05, 0.15, 12.0])  # 0.5 N m, 1.5 N m, and clamped at 2 N m
+def test_applied_torque_is_what_the_wheel_feels(integrator, ctrl):
+    # A frictionless wheel alone: the torque applied over a step is exactly its inertia times the
+    # speed change / dt. MuJoCo reports the start-of-step force; implicit integrators apply less.
+    from qlmujoco.simulate import servo_damping
+
+    m = mujoco.MjModel.from_xml_string(_BARE_WHEEL.format(dt=0.01, integrator=integrator))
+    d = mujoco.MjData(m)
+    inertia = np.zeros((1, 1))
+    mujoco.mj_forward(m, d)
+    mujoco.mj_fullM(m, d, inertia)
+    damping, limits = servo_damping(m, [0])
+    d.ctrl[0] = ctrl
+    misreported = 0.0
+    for _ in range(5):
+        before = d.qvel.copy()
+        mujoco.mj_step(m, d)
+        felt = inertia[0, 0] * (d.qvel[0] - before[0]) / m.opt.timestep
+        torque = applied_torque(d.actuator_force[:1], before, d.qvel.copy(), damping, limits)
+        assert torque[0] == pytest.approx(felt, rel=1e-9, abs=1e-12)
+        misreported = max(misreported, abs(d.actuator_force[0] - felt))
+    # The reported force is the applied one only for Euler, or when it is clamped.
+    assert (misreported > 0.1) == (integrator != "Euler" and ctrl < 0.2)
+
+
+def test_energy_does_not_depend_on_the_time_step():
+    # The drive train's energy of a turn in place and a cell, from the torque the integrator
+    # applied: the same at 2.5 ms and 10 ms within 3 % (with the reported force the copper loss
+    # of a turn grew by 20 % from 1.25 to 10 ms).
+    from experiments.manoeuvres import _grid, run
+
+    m = compile_scene(_grid((0, 0)))
+    out = {}
+    for dt in (0.0025, 0.01):
+        m.opt.timestep = dt
+        out[dt] = run(Pose(2, 1, 0), [1, 0, 0], "vector_field", m)
+    for key in ("motor_energy", "mechanical_energy", "time", "effort"):
+        assert out[0.01][key] == pytest.approx(out[0.0025][key], rel=0.03), key
+
+
 def test_friction_reaches_the_model():
     default = compile_scene(STRIP)
     fr = Friction(rolling_resistance=0.03, tyre_torsional=0.02, caster_rolling_resistance=0.05, caster_torsional=0.0)
     m = compile_scene(STRIP, friction=fr)
     wheel, caster = m.geom("left_wheel_collision").id, m.geom("caster_collision").id
     assert m.dof_frictionloss[m.jnt_dofadr[m.joint("left_wheel").id]] == pytest.approx(0.03 * WHEEL_LOAD * R)
-    assert m.geom_friction[wheel][1] == pytest.approx(0.02) and m.geom_condim[wheel] == 4
+    assert m.geom_condim[wheel] == 3 == m.geom_condim[caster]  # no torsional friction at the contacts
     assert list(m.geom_friction[caster][:2]) == pytest.approx([0.05, 0.0])
+    scrub = m.tendon("tyre_scrub").id
+    assert m.tendon_frictionloss[scrub] == pytest.approx(2 * 0.02 * WHEEL_LOAD + 0.0 * CASTER_LOAD)
     # The defaults are the values written in pioneer3dx.xml.
     robot = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
     for name in ("left_wheel_collision", "caster_collision"):
         np.testing.assert_allclose(robot.geom(name).friction, default.geom(name).friction)
         assert robot.geom(name).condim == default.geom(name).condim
     np.testing.assert_allclose(robot.dof_frictionloss, default.dof_frictionloss[-robot.nv:], rtol=1e-3)
+    assert robot.tendon_frictionloss[0] == pytest.approx(default.tendon_frictionloss[0], rel=1e-3)
+    assert robot.tendon_frictionloss[0] == pytest.approx(PIONEER_FRICTION.scrub_torque(), rel=1e-3)
+
+
+def test_the_scrub_tendon_measures_the_yaw_angle():
+    # Rolling without slip the robot yaws by r (dq_R - dq_L) / track: the tendon's length must be
+    # that angle, so its friction (N m of yaw moment) costs what the scrub costs per radian.
+    m = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
+    t = m.tendon("tyre_scrub").id
+    coef = {m.joint(int(m.wrap_objid[m.tendon_adr[t] + k])).name: m.wrap_prm[m.tendon_adr[t] + k]
+            for k in range(m.tendon_num[t])}
+    ratio = PIONEER_3DX.wheel_radius / PIONEER_3DX.track
+    assert coef == pytest.approx({"left_wheel": -ratio, "right_wheel": ratio})
 
 
 def _readme_cost(controller: str, manoeuvre: str) -> dict[str, float]:

@@ -174,7 +174,7 @@ def test_collision_filter(model):
 
 
 def test_robot_contacts_use_the_robot_friction(model):
-    """The wheels' and caster's priority makes their condim 4 and friction win over the floor's
+    """The wheels' and caster's priority makes their condim 3 and friction win over the floor's
     (MuJoCo otherwise takes the larger of each), so halving a coefficient halves it."""
     data = mujoco.MjData(model)
     mujoco.mj_step(model, data, 100)
@@ -184,7 +184,7 @@ def test_robot_contacts_use_the_robot_friction(model):
         c = data.contact[i]
         robot_geom = c.geom[1] if c.geom[0] == floor else c.geom[0]
         assert model.geom_priority[robot_geom] > model.geom_priority[floor]
-        assert c.dim == 4
+        assert c.dim == 3  # the tyre scrub is the tendon tyre_scrub, not torsional contact friction
         # contact friction: (tangent 1, tangent 2, torsional, rolling 1, rolling 2)
-        np.testing.assert_allclose(c.friction[[0, 2]], model.geom_friction[robot_geom][:2])
+        np.testing.assert_allclose(c.friction[:2], model.geom_friction[robot_geom][[0, 0]])
     assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC

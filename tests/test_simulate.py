@@ -8,7 +8,7 @@ import pytest
 
 from qlmujoco import Path, Pose, parse_map, path_from_actions
 from qlmujoco.drive import DriveLoop
-from qlmujoco.energy import CASTER_LOAD
+from qlmujoco.energy import CASTER_LOAD, PIONEER_FRICTION
 from qlmujoco.control import LOOKAHEAD, SPEED, VectorFieldController, WaypointController
 from qlmujoco.robot import PIONEER_3DX
 from qlmujoco.scene import compile_scene
@@ -229,8 +229,10 @@ def test_a_compiled_model_is_reusable(open_model):
 def test_control_rate_is_a_whole_number_of_steps(open_model):
     r = simulate(OPEN_L, l_path(), VectorFieldController(), model=open_model, control_hz=30.0)
     assert r.success
-    assert r.control_dt == pytest.approx(7 * open_model.opt.timestep)  # 1/30 s is 6.7 steps of 5 ms
-    assert r.steps == 7 * (len(r.t) - 1)
+    k = round(1 / (30.0 * open_model.opt.timestep))  # 1/30 s is 3.3 steps of 10 ms: 3
+    assert k != 1 / (30.0 * open_model.opt.timestep)
+    assert r.control_dt == pytest.approx(k * open_model.opt.timestep)
+    assert r.steps == k * (len(r.t) - 1)
 
 
 def test_polyline_distance_and_nominal_time():
@@ -321,9 +323,16 @@ def test_tracking_error_of_an_arc_against_its_closed_form(strip_model):
                  drive_loop=DriveLoop.ideal())
     v_run = r.v[5:].mean()
     omega_run = r.omega[5:].mean()  # the servos reach their speeds within 2 samples
-    assert omega_run == pytest.approx(omega, rel=0.2)  # slow: the servos give way to the tyre scrub
+    # Slow: the scrub tendon loads each wheel with scrub_torque * r / track, and each velocity
+    # servo gives way by its torque / kv, so the wheels' speed difference shrinks by twice that:
+    # 0.06 - 2 * 0.230 / 10 * 0.2955 = 0.0464 rad/s.
+    ratio = PIONEER_3DX.wheel_radius / PIONEER_3DX.track
+    kv = -strip_model.actuator_biasprm[0, 2]
+    assert omega_run == pytest.approx(omega - 2 * PIONEER_FRICTION.scrub_torque() * ratio / kv * ratio, rel=0.03)
+    # e from the heading turned so far (the servos need up to 0.1 s to start the turn: at the
+    # 10 ms step both wheels begin at the 2 N m torque limit, which turns nothing).
     t = np.linspace(0.0, r.time, 100001)
-    e = v_run / omega_run * (1 - np.cos(omega_run * t))
+    e = v_run / omega_run * (1 - np.cos(np.interp(t, r.t, r.yaw - r.yaw[0])))
     assert r.tracking_rms == pytest.approx(np.sqrt(np.mean(e**2)), rel=0.03)
     assert r.tracking_max == pytest.approx(e[-1], rel=0.03)
     assert r.tracking_rms > 1.2 * np.mean(e)

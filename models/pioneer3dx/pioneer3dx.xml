@@ -18,16 +18,16 @@
         <geom group="3" contype="0"/>
         <default class="wheel">
           <!-- drive wheels touch the ground only; a sphere touches it in one point, at the track.
-               condim 4: sliding friction 1 and torsional friction 0.01 m (tyre scrub of a turn in
-               place); rolling friction is inactive below condim 6 (rolling resistance is the
-               hinge frictionloss below). priority 1: this geom's condim and friction win the
-               contact (otherwise MuJoCo takes the larger of each with the floor's) -->
-          <geom type="sphere" size="0.0975" conaffinity="1" condim="4" priority="1" friction="1 0.01 0"/>
+               condim 3: sliding friction 1. Torsional (condim 4) and rolling (condim 6) friction
+               are not used: the tyre scrub is the tendon tyre_scrub below, the rolling resistance
+               the hinge frictionloss. priority 1: this geom's condim and friction win the contact
+               (otherwise MuJoCo takes the larger of each with the floor's) -->
+          <geom type="sphere" size="0.0975" conaffinity="1" condim="3" priority="1" friction="1 0 0"/>
         </default>
         <default class="caster">
-          <!-- an omnidirectional caster: sliding friction 0.015 stands for its rolling resistance,
-               torsional friction 0.005 m for its swivel and tyre scrub (see README) -->
-          <geom type="sphere" size="0.0375" conaffinity="1" condim="4" priority="1" friction="0.015 0.005 0"/>
+          <!-- an omnidirectional caster: sliding friction 0.015 stands for its rolling resistance;
+               its swivel and scrub resistance is part of the tendon tyre_scrub (see README) -->
+          <geom type="sphere" size="0.0375" conaffinity="1" condim="3" priority="1" friction="0.015 0 0"/>
         </default>
         <default class="body">
           <!-- the body hits shelves and walls, not the ground -->
@@ -91,6 +91,20 @@
     <velocity name="left_wheel_vel" class="drive" joint="left_wheel"/>
     <velocity name="right_wheel_vel" class="drive" joint="right_wheel"/>
   </actuator>
+
+  <tendon>
+    <!-- Tyre scrub: the moment that resists the robot yawing, Coulomb friction of
+         0.01 m x 33.7 N x 2 (each tyre's torsional friction times its load) + 0.005 m x 20.8 N
+         (the caster's) = 0.778 N m. The wheels roll without slip, so the yaw rate is
+         r (w_R - w_L) / track = 0.0975 / 0.33 (w_R - w_L): this tendon's length is the yaw
+         angle, and its frictionloss loads the wheels with +-0.2955 x 0.778 = 0.230 N m whenever
+         the robot turns, as the scrub does. Condim-4 contacts would do the same at the contact
+         patches but, at 1 rad/s and more, chatter from step to step (see README). -->
+    <fixed name="tyre_scrub" frictionloss="0.778">
+      <joint joint="left_wheel" coef="-0.29545454545454547"/>
+      <joint joint="right_wheel" coef="0.29545454545454547"/>
+    </fixed>
+  </tendon>
 
   <sensor>
     <!-- the wheel torques and speeds, side by side in sensordata: what the drive-train energy

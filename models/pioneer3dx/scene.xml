@@ -1,7 +1,7 @@
 <mujoco model="pioneer3dx scene">
   <include file="pioneer3dx.xml"/>
 
-  <option timestep="0.005" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <option timestep="0.01" integrator="implicitfast" cone="elliptic" impratio="10"/>
 
   <statistic center="0 0 0.15" extent="0.8"/>
 

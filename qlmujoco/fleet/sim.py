@@ -60,7 +60,7 @@ import numpy as np
 
 from ..control import LOOKAHEAD, SPEED, VectorFieldController
 from ..drive import PIONEER_DRIVE_LOOP, DriveLoop, DriveLoopState
-from ..energy import PIONEER_DRIVE_TRAIN, PIONEER_FRICTION, DriveTrain, Friction, wheel_power
+from ..energy import PIONEER_DRIVE_TRAIN, PIONEER_FRICTION, DriveTrain, Friction, applied_torque, wheel_power
 from ..grid import GridMap
 from ..render import FPS, SPEEDUP, frame_times, open_renderer, write_video
 from ..scene import (
@@ -77,7 +77,7 @@ from ..scene import (
     load_robot_spec,
     set_scene_options,
 )
-from ..simulate import REST_SPEED, SETTLE_LIMIT
+from ..simulate import REST_SPEED, SETTLE_LIMIT, servo_damping
 from .executor import FleetRun
 from .layout import Library
 from .tasks import CARRY, DONE, TO_BAY
@@ -349,6 +349,8 @@ class _Fleet:
         seeds = np.random.SeedSequence(drive_loop.seed).generate_state(n)
         self.loops = [DriveLoopState(replace(drive_loop, seed=int(seeds[i])), control_dt, nsub) for i in range(n)]
         self.wheels = scene.actuators.reshape(-1)
+        self.wheel_dofs = scene.model.jnt_dofadr[scene.model.actuator_trnid[self.wheels, 0]]
+        self.damping, self.force_range = servo_damping(scene.model, self.wheels)
         self.mechanical = np.zeros(n)
         self.motor = np.zeros(n)
         self.on_time = np.zeros(n)  # time each robot was on the floor (or in an elevator), s
@@ -391,14 +393,16 @@ class _Fleet:
             else:
                 ramps.append((acts[i], cmds))
         force = np.empty((nsub, self.wheels.size))
-        speed = np.empty_like(force)
+        before, after = np.empty_like(force), np.empty_like(force)
         for j in range(nsub):
             for act, cmds in ramps:
                 data.ctrl[act] = cmds[j]
             mujoco.mj_step(model, data)
-            force[j] = data.actuator_force[self.wheels]
-            speed[j] = data.actuator_velocity[self.wheels]
-        mech, battery = wheel_power(force, speed, self.drive_train)
+            force[j] = data.actuator_force[self.wheels]  # reported at the start of the step
+            before[j] = data.actuator_velocity[self.wheels]
+            after[j] = data.qvel[self.wheel_dofs]
+        torque = applied_torque(force, before, after, self.damping, self.force_range)
+        mech, battery = wheel_power(torque, after, self.drive_train)
         dt = model.opt.timestep
         self.mechanical += (np.maximum(mech, 0.0).sum(axis=0) * dt).reshape(-1, 2).sum(axis=1)
         self.motor += (battery.sum(axis=0) * dt).reshape(-1, 2).sum(axis=1)
