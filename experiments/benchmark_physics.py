@@ -120,7 +120,7 @@ def bench(repeats: int = 5) -> None:
     _old_contacts(old)
     x0, y0 = path.waypoints(grid_map)[0]
     variants = [
-        ("old contacts (condim 3, frictionless caster), no drive loop", old, DriveLoop.ideal()),
+        ("no tyre scrub (no scrub tendon, frictionless caster, pyramidal cones), no drive loop", old, DriveLoop.ideal()),
         ("+ tyre scrub (tendon), caster friction, elliptic cones", full, DriveLoop.ideal()),
         ("+ firmware drive loop (ramps every step, latency): the whole model", full, DriveLoop()),
     ]
@@ -142,7 +142,7 @@ def bench(repeats: int = 5) -> None:
     result = r
     nsub = int(round(result.control_dt / full.opt.timestep))
     spin = VectorFieldController().robot.wheel_speeds(0.0, 1.2)
-    for name, model in (("old contacts", old), ("whole model", full)):
+    for name, model in (("no tyre scrub", old), ("whole model", full)):
         walls, cpus, _ = _timed(lambda: physics_only(model, (x0, y0, path.start.yaw), result.steps, nsub, *spin),
                                 repeats)
         phys = float(np.median(cpus))

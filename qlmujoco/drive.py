@@ -26,9 +26,9 @@ curvature when a wheel would exceed its limit). `None` switches a limit off; ``l
 noise switch those off. ``DriveLoop.ideal()`` switches everything off (the controller's wheel
 speeds go straight to the wheels, as before this module existed).
 
-The ramp runs at every physics step (5 ms), as the firmware's does at its servo rate: ramping at
-the 20 Hz control rate instead would kick the wheel torque at every 50 ms stair and inflate the
-copper loss of a turn by 6 to 12 %.
+The ramp runs at every physics step (10 ms), as the firmware's does at its servo rate: ramping at
+the 20 Hz control rate instead would kick the wheel torque at every 50 ms stair and raise the
+motor energy of a 90-degree turn in place by 9 % (vector field, `experiments.manoeuvres` setup).
 """
 
 from __future__ import annotations

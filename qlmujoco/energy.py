@@ -124,8 +124,9 @@ def applied_torque(force, speed_before, speed_after, damping, force_range) -> np
     discussion #3652). A clamped force (at an end of ``forcerange``) has no velocity derivative
     and is applied as reported; `tests/test_energy.py` checks both cases against the momentum a
     bare wheel gains in a step. During a ramp the reported force
-    leads the applied one by ``kv h`` times the wheel's angular acceleration: 0.12 N m at 5 ms
-    for the Pioneer's 0.3 m/s^2, enough to make the copper loss 10 % too high.
+    leads the applied one by ``kv h`` times the wheel's angular acceleration: 0.15 N m at 5 ms
+    and 0.3 N m at 10 ms in the firmware's 0.3 m/s^2 ramp (3.1 rad/s^2 at the wheel), enough to
+    raise the motor energy of a turn by 20 % at 10 ms.
 
     Args:
         force: reported actuator forces, N m, one row per step (any shape matching the others).

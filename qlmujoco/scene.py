@@ -63,7 +63,7 @@ DEFAULT_SHELF_HEIGHT = 0.5
 """Height of shelves and walls, m."""
 DEFAULT_TIMESTEP = 0.01
 """Physics time step, s (integrator implicitfast). Every metric of the lars_map1 benchmark tour
-is within 1.5 % of its value at 0.625 ms (models/pioneer3dx/README.md, "Time step")."""
+is within 2.1 % of its value at 0.625 ms (models/pioneer3dx/README.md, "Time step")."""
 WALL_THICKNESS = 0.1
 """Thickness of the boundary walls, m."""
 
@@ -343,8 +343,8 @@ def set_scene_options(spec: mujoco.MjSpec, timestep: float, offscreen: tuple[int
     # Elliptic friction cones: with the default pyramidal cones the wheel torque chatters by
     # +-0.09 N m from step to step while cruising (mean right, clipped power 30 % too high).
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    # Friction 10x stiffer than the normal force's regularisation (MuJoCo's advice for elliptic
-    # cones): without it the torsional scrub is viscous below ~1 rad/s (45 % of mu N at 0.2 rad/s).
+    # Friction 10x stiffer than the normal force's regularisation, MuJoCo's advice for elliptic
+    # cones against creep (on the lars_map1 benchmark tour impratio 1 moves no energy by 0.1 %).
     spec.option.impratio = 10.0
     spec.visual.global_.offwidth, spec.visual.global_.offheight = offscreen
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]

@@ -4,7 +4,7 @@
 builds for the map, then alternates a control update (read the pose, call the controller, pass
 its wheel speeds through the firmware drive loop, `drive.DriveLoop`: latency, acceleration ramps,
 yaw cap, optional pose noise) with ``k`` physics steps, ``k = round(1 / (control_hz * timestep))``,
-recording both wheels' torque and speed after each step for the energy. The physics runs at the
+recording both wheels' torque and speed at each step for the energy. The physics runs at the
 scene's fixed step with its integrator (implicitfast). After each control period it checks, in
 order:
 
@@ -30,21 +30,23 @@ value over 1e10 raises a warning and resets the state), so the warning counters 
 within the period in which it happens.
 
 Energy in this model: the wheel hinges carry Coulomb friction standing for rolling resistance
-(``frictionloss``), the caster's small sliding friction stands for its own, and the wheel and caster
-contacts resist yawing with torsional friction (tyre scrub); all four are `energy.Friction`, see
-models/pioneer3dx/README.md. The drive train (`energy.DriveTrain`: motors, gearboxes, drivers,
-electronics) turns each wheel's torque and speed, recorded after every physics step, into battery
-power.
+(``frictionloss``), the caster's small sliding friction stands for its own, and the tendon
+``tyre_scrub`` resists yawing with the tyres' and the caster's torsional friction (tyre scrub);
+all four are `energy.Friction`, see models/pioneer3dx/README.md. The drive train
+(`energy.DriveTrain`: motors, gearboxes, drivers, electronics) turns each wheel's torque and speed
+at every physics step into battery power. The torque is the one the integrator applied over the
+step (`energy.applied_torque`), not the start-of-step force MuJoCo reports, and the speed the one
+at the step's end (the one the wheel turned at).
 
 Metrics (`SimResult`), from samples taken at the control rate (trapezoidal rule) except the energies:
 
 * distance: length of the polyline through the sampled axle-centre positions, m;
 * effort: the chapter 4.4 wheel-velocity metric, ``integral sqrt(w_L^2 + w_R^2) dt`` of the
   measured wheel joint speeds, rad. Driving straight at v it grows as ``sqrt(2) v / r`` per second;
-* mechanical energy: ``sum_i integral max(0, tau_i w_i) dt`` of actuator torque times joint
-  speed, clipped per wheel, J: the positive mechanical work the motors deliver. Summed at every
-  physics step (rectangle rule), not at the control rate: the velocity actuators' torque jumps at
-  each command change and settles in about 20 ms;
+* mechanical energy: ``sum_i integral max(0, tau_i w_i) dt`` of applied actuator torque times
+  joint speed, clipped per wheel, J: the positive mechanical work the motors deliver. Summed at
+  every physics step (rectangle rule), not at the control rate: the velocity actuators' torque
+  changes with each ramp step and each command;
 * motor energy, battery energy (J) and mean battery power (W): `energy.run_energy` of the same
   per-step torques and speeds;
 * tracking error: distance of the axle centre to the waypoint polyline (all of it: the return leg
@@ -346,10 +348,10 @@ def simulate(grid_map: GridMap, path: Path, controller, *, timestep: float | Non
             ``"plan failed: <path.failure>"``.
         controller: an object with ``reset(waypoints)``, ``__call__(x, y, yaw) -> (left, right)``
             (rad/s) and a ``done`` attribute, e.g. `control.VectorFieldController`.
-        timestep: physics step, s; None keeps the model's (the scene's default, 0.005 s with
+        timestep: physics step, s; None keeps the model's (the scene's default, 0.01 s with
             implicitfast). A model passed in gets its own timestep back when the call returns.
         control_hz: control rate, Hz; the control period is the nearest whole number of physics
-            steps (20 Hz: 10 steps of 5 ms). 20 Hz keeps the controller's share of the run time
+            steps (20 Hz: 5 steps of 10 ms). 20 Hz keeps the controller's share of the run time
             small; 50 Hz changes the lars_map1 tracking error by less than 0.1 mm.
         time_limit: simulated seconds before giving up; None: ``3 * nominal_time + 30``.
         model: a compiled scene to reuse (from ``compile_scene(grid_map)``); the robot is moved to
