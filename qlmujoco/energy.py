@@ -2,8 +2,9 @@
 
 MuJoCo gives, at every physics step, each wheel's joint torque ``tau`` (N m, the torque the
 velocity actuator applied over the step, `applied_torque`) and speed ``w`` (rad/s, the speed at
-the end of the step, the one the implicit integrator turns the wheel by). `wheel_power` turns them into what the battery pays,
-per wheel, with a brushed DC motor behind a gearbox and a PWM driver:
+the end of the step, the one the implicit integrator turns the wheel by). `wheel_power` turns
+them into what the battery pays, per wheel, with a brushed DC motor behind a gearbox and a PWM
+driver:
 
 * motor speed ``w_m = G w`` (gear ratio G);
 * motor torque: driving (``tau w >= 0``) the motor supplies the wheel torque plus the gearbox
@@ -119,14 +120,14 @@ def applied_torque(force, speed_before, speed_after, damping, force_range) -> np
     MuJoCo reports a velocity actuator's force at the start of a step, ``kv (ctrl - w_i)``
     (``actuator_force``, the ``actuatorfrc`` sensor). The ``implicit`` and ``implicitfast``
     integrators treat that force's velocity term implicitly: they solve ``(M + h kv) a = f`` for
-    the acceleration, so over the step the joint feels ``kv (ctrl - w_(i+1)) = force - kv (w_(i+1) - w_i)``
-    (MuJoCo documentation, "Computation: Numerical integration"; the same finding in MuJoCo's
-    discussion #3652). A clamped force (at an end of ``forcerange``) has no velocity derivative
-    and is applied as reported; `tests/test_energy.py` checks both cases against the momentum a
-    bare wheel gains in a step. During a ramp the reported force
-    leads the applied one by ``kv h`` times the wheel's angular acceleration: 0.15 N m at 5 ms
-    and 0.3 N m at 10 ms in the firmware's 0.3 m/s^2 ramp (3.1 rad/s^2 at the wheel), enough to
-    raise the motor energy of a turn by 20 % at 10 ms.
+    the acceleration, so over the step the joint feels
+    ``kv (ctrl - w_(i+1)) = force - kv (w_(i+1) - w_i)`` (MuJoCo documentation, "Computation:
+    Numerical integration"; a user reports the same in MuJoCo's GitHub discussion #3652). A
+    clamped force (at an end of ``forcerange``) has no velocity derivative and is applied as
+    reported; `tests/test_energy.py` checks both cases against the momentum a bare wheel gains in
+    a step. During a ramp the reported force leads the applied one by ``kv h`` times the wheel's
+    angular acceleration: 0.15 N m at 5 ms and 0.3 N m at 10 ms in the firmware's 0.3 m/s^2 ramp
+    (3.1 rad/s^2 at the wheel), enough to raise the motor energy of a turn by 20 % at 10 ms.
 
     Args:
         force: reported actuator forces, N m, one row per step (any shape matching the others).
