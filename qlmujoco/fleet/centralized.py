@@ -685,11 +685,7 @@ class _FleetPlanner:
         self.method, self.budget_s, self.max_nodes, self.max_steps = method, budget_s, max_nodes, max_steps
         n = len(starts)
         self.pos = np.array(starts, dtype=np.int64)
-        self.p = np.zeros(n, dtype=np.int64)
-        self.d = np.zeros(n, dtype=np.int64)
-        self.stage = np.zeros(n, dtype=np.int64)
-        self.active = np.ones(n, dtype=np.bool_)
-        self.qptr = np.zeros(1, dtype=np.int64)
+        self.p, self.d, self.stage, self.active, self.qptr = kernels.queue_state(n)
         self.book_bay, self.book_dp = books.bay.copy(), books.delivery.copy()
         self.bay_nodes, self.dp_nodes = library.bay_nodes, library.delivery_nodes
         self.is_bay = np.zeros(library.n_nodes, dtype=np.bool_)

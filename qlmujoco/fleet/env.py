@@ -81,9 +81,7 @@ class LibraryFleetEnv(_Base):
         task.books.check(self.library)
         n = self.n_robots
         self._pos = task.starts.copy()
-        self._p, self._d, self._stage = (np.zeros(n, dtype=np.int64) for _ in range(3))
-        self._active = np.ones(n, dtype=np.bool_)
-        self._qptr = np.zeros(1, dtype=np.int64)
+        self._p, self._d, self._stage, self._active, self._qptr = kernels.queue_state(n)
         self._bb, self._bd = task.books.bay.copy(), task.books.delivery.copy()
         _, _, bay_nodes, dp_nodes, is_bay = self._arrays
         kernels.start_robots(self._pos, self._p, self._d, self._stage, self._active, self._qptr,

@@ -120,11 +120,7 @@ def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards 
     n = task.n_robots
     next_node, manhattan, bay_nodes, dp_nodes, is_bay = _arrays(library)
     pos = task.starts.copy()
-    p = np.zeros(n, dtype=np.int64)
-    d = np.zeros(n, dtype=np.int64)
-    stage = np.zeros(n, dtype=np.int64)
-    active = np.ones(n, dtype=np.bool_)
-    qptr = np.zeros(1, dtype=np.int64)
+    p, d, stage, active, qptr = kernels.queue_state(n)
     bb, bd = task.books.bay.copy(), task.books.delivery.copy()
     kernels.start_robots(pos, p, d, stage, active, qptr, bb, bd, bay_nodes, dp_nodes, is_bay)
     trace = np.zeros((max_steps + 1, n), dtype=np.int64)

@@ -94,6 +94,18 @@ def apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes,
 
 
 @numba.njit(cache=True)
+def queue_state(n_robots):
+    """The queue rule's state of ``n_robots`` robots before time 0: (p, d, stage, active, qptr),
+    every robot active, with no book, and the queue at its first book (`start_robots` fills it)."""
+    p = np.zeros(n_robots, dtype=np.int64)
+    d = np.zeros(n_robots, dtype=np.int64)
+    stage = np.zeros(n_robots, dtype=np.int64)
+    active = np.ones(n_robots, dtype=np.bool_)
+    qptr = np.zeros(1, dtype=np.int64)
+    return p, d, stage, active, qptr
+
+
+@numba.njit(cache=True)
 def assign_books(n_robots, book_bay, book_dp, p, d, stage, qptr):
     """Time 0 of the queue rule: robot i takes book i while books last, else starts in RETURN."""
     for i in range(n_robots):
@@ -272,11 +284,7 @@ def run_episodes(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
     for e in range(episodes):
         epsilon = eps_max + (eps_min - eps_max) / episodes * e
         pos = np.zeros(n_robots, dtype=np.int64)
-        p = np.zeros(n_robots, dtype=np.int64)
-        d = np.zeros(n_robots, dtype=np.int64)
-        stage = np.zeros(n_robots, dtype=np.int64)
-        active = np.ones(n_robots, dtype=np.bool_)
-        qptr = np.zeros(1, dtype=np.int64)
+        p, d, stage, active, qptr = queue_state(n_robots)
         book_bay = np.zeros(n_books, dtype=np.int64)
         book_dp = np.zeros(n_books, dtype=np.int64)
         if n_books == 0:
@@ -322,11 +330,7 @@ def replay(next_node, bay_nodes, dp_nodes, is_bay, positions, book_bay, book_dp)
     stage_tr = np.zeros((t_end, n), dtype=np.int64)
     goal_tr = np.full((t_end, n), -1, dtype=np.int64)
     steps = np.zeros(n, dtype=np.int64)
-    p = np.zeros(n, dtype=np.int64)
-    d = np.zeros(n, dtype=np.int64)
-    stage = np.zeros(n, dtype=np.int64)
-    active = np.ones(n, dtype=np.bool_)
-    qptr = np.zeros(1, dtype=np.int64)
+    p, d, stage, active, qptr = queue_state(n)
     delivered = 0
     bad_t, code = -1, 0
     for t in range(t_end):
