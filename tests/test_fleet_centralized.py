@@ -31,10 +31,11 @@ def grid_graph(rows: int, cols: int, blocked=()) -> tuple[tuple[tuple[int, ...],
     return check_adjacency(adj), ids
 
 
-def assert_valid(neighbors, starts, goals, paths, vanish=None):
+def assert_valid(neighbors, starts, goals, paths, vanish=None, follow="index"):
     """Each path starts at its start, ends at its goal, moves along edges or waits, and no two
-    robots share a node at a time or swap along an edge (checked here directly, not through
-    `first_conflict`). A robot rests at its last node for ever, unless it vanishes there."""
+    robots share a node at a time or swap along an edge, nor (``follow="index"``) does a robot
+    enter a node that a higher-indexed robot left in the same step (checked here directly, not
+    through `first_conflict`). A robot rests at its last node for ever, unless it vanishes there."""
     vanish = vanish or [False] * len(paths)
     length = max(len(p) for p in paths)
     padded = [list(p) + [-1 if gone else p[-1]] * (length - len(p)) for p, gone in zip(paths, vanish)]
@@ -50,16 +51,19 @@ def assert_valid(neighbors, starts, goals, paths, vanish=None):
             for i, j in itertools.combinations(range(len(paths)), 2):
                 a0, a1, b0, b1 = padded[i][t], padded[i][t + 1], padded[j][t], padded[j][t + 1]
                 assert not (a0 == b1 and b0 == a1 and a0 != a1 and a1 >= 0 and b1 >= 0), f"swap {i},{j} at t={t}"
+                if follow == "index":  # i < j: i may not enter at t + 1 the node j held at t (j still there)
+                    assert not (a1 == b0 and a0 != a1 and b1 >= 0 and b1 != b0), f"{i} follows {j} at t={t}"
 
 
-def brute_force_sum_of_costs(neighbors, starts, goals, vanish=None) -> int | None:
+def brute_force_sum_of_costs(neighbors, starts, goals, vanish=None, follow="index") -> int | None:
     """Optimal sum of costs by Dijkstra over the joint state (positions, finished robots).
 
     Each step every robot waits or moves; each step costs the number of robots not yet finished.
     A robot at its goal may be declared finished (free of charge); from then on it stays there
     for ever, or, if it vanishes, leaves the graph. So a robot's cost is the time from which it
-    rests at its goal (or leaves), as in MAPF's sum of costs. Vertex and swap conflicts are
-    excluded by enumeration."""
+    rests at its goal (or leaves), as in MAPF's sum of costs. Vertex and swap conflicts, and with
+    ``follow="index"`` a robot entering the node a higher-indexed robot leaves in the same step,
+    are excluded by enumeration."""
     n = len(starts)
     vanish = vanish or [False] * n
     start = (tuple(starts), frozenset())
@@ -88,6 +92,9 @@ def brute_force_sum_of_costs(neighbors, starts, goals, vanish=None) -> int | Non
                 continue
             if any(new[i] == pos[j] and new[j] == pos[i] and pos[i] != new[i]
                    for i in range(n) for j in range(i + 1, n)):
+                continue
+            if follow == "index" and any(new[i] == pos[j] and pos[i] != new[i] and pos[j] >= 0
+                                         for i in range(n) for j in range(i + 1, n)):
                 continue
             nxt = (new, done)
             c = cost + step_cost
@@ -148,7 +155,7 @@ def test_astar_waits_for_a_crossing_robot_and_respects_swaps():
     # With a side pocket at node 1 (node 5) it can dodge.
     adj = check_adjacency([(1,), (0, 2, 5), (1, 3), (2, 4), (3,), (1,)])
     path = space_time_astar(adj, 0, 4, res)
-    assert_valid(adj, [4, 0], [0, 4], [[4, 3, 2, 1, 0], path])
+    assert_valid(adj, [4, 0], [0, 4], [[4, 3, 2, 1, 0], path], follow="any")  # no index rule in this table
     assert path[-1] == 4
 
 
@@ -160,10 +167,32 @@ def test_astar_goal_reservation_later_robot_passing_goal():
     res.add_path([0, 1, 2, 3, 4], 0)
     path = space_time_astar(adj, 5, 2, res)
     assert len(path) - 1 == 3 and path[-1] == 2  # e.g. wait, wait, enter at t = 3
-    assert_valid(adj, [0, 5], [4, 2], [[0, 1, 2, 3, 4], path])
+    assert_valid(adj, [0, 5], [4, 2], [[0, 1, 2, 3, 4], path], follow="any")
     # A robot resting on the goal makes it unreachable (found without a search in time).
     res.add_path([4, 2], 10)
     assert space_time_astar(adj, 5, 2, res) is None
+
+
+def test_follow_reservations_hold_the_index_rule():
+    # Corridor 0-1-2-3. The other robot drives 1 -> 2 -> 3 over t = 0..2 and rests at 3; ours
+    # starts at 0 and wants 2. Free following: right behind it, 0-1-2 at t = 1, 2.
+    adj = check_adjacency([(1,), (0, 2), (1, 3), (2,)])
+    free, trail, lead = ReservationTable(), ReservationTable(), ReservationTable()
+    free.add_path([1, 2, 3], 0)
+    trail.add_path([1, 2, 3], 0, follow=+1)  # the other has the higher index: ours may not follow it
+    lead.add_path([1, 2, 3], 0, follow=-1)  # the other has the lower index: following it is allowed
+    assert space_time_astar(adj, 0, 2, free) == [0, 1, 2]
+    assert space_time_astar(adj, 0, 2, lead) == [0, 1, 2]
+    assert space_time_astar(adj, 0, 2, trail) == [0, 0, 1, 2]  # one step behind
+    # Lead: a lower-indexed robot may not follow ours, so ours may not hold at t a node the other
+    # enters at t + 1. With a pocket 4 off node 1: the other enters 1 from 0 at t = 1 while ours,
+    # on 1 at t = 0, would duck into the pocket: allowed only when following is free.
+    adj = check_adjacency([(1,), (0, 2, 4), (1, 3), (2,), (1,)])
+    free, lead = ReservationTable(), ReservationTable()
+    free.add_path([0, 1], 0)
+    lead.add_path([0, 1], 0, follow=-1)
+    assert space_time_astar(adj, 1, 4, free) == [1, 4]
+    assert space_time_astar(adj, 1, 4, lead) is None
 
 
 def test_astar_blocked_by_a_resting_robot_in_a_corridor():
@@ -183,32 +212,37 @@ def test_astar_respects_max_time():
 # --- prioritized planning and CBS ---------------------------------------------------------------
 
 
-def test_cbs_solves_the_swap_in_a_corridor_with_one_pocket():
-    # 0-1-2-3, pocket 4 off node 1. Robots swap ends: one of them must duck into the pocket.
+@pytest.mark.parametrize("follow, cost", [("any", 8), ("index", 9)])
+def test_cbs_solves_the_swap_in_a_corridor_with_one_pocket(follow, cost):
+    # 0-1-2-3, pocket 4 off node 1. Robots swap ends: one of them must duck into the pocket. By
+    # hand: robot 1 ducks (3-2-1-4, waits, then 1-0: 5 steps... ) or robot 0 does; the cheapest,
+    # 8 steps, has robot 0 follow robot 1 out of node 1 the step robot 1 leaves it. Under the
+    # index rule robot 0 may follow only a lower index: it waits one step more, 9.
     adj = check_adjacency([(1,), (0, 2, 4), (1, 3), (2,), (1,)])
-    result = cbs(adj, [0, 3], [3, 0], budget_s=None)
+    result = cbs(adj, [0, 3], [3, 0], budget_s=None, follow=follow)
     assert result.status == "solved"
-    assert_valid(adj, [0, 3], [3, 0], result.paths)
-    assert result.cost == brute_force_sum_of_costs(adj, [0, 3], [3, 0])
+    assert_valid(adj, [0, 3], [3, 0], result.paths, follow=follow)
+    assert result.cost == brute_force_sum_of_costs(adj, [0, 3], [3, 0], follow=follow) == cost
 
 
 @pytest.mark.parametrize("seed", TINY_SEEDS)
 @pytest.mark.parametrize("vanishing", [False, True])
-def test_cbs_optimal_and_no_worse_than_prioritized(seed, vanishing):
+@pytest.mark.parametrize("follow", ["index", "any"])
+def test_cbs_optimal_and_no_worse_than_prioritized(seed, vanishing, follow):
     """``vanishing``: the first robot leaves the graph at its goal (a finished robot)."""
     adj, starts, goals = tiny_instance(seed)
     vanish = [vanishing] + [False] * (len(starts) - 1)
-    optimum = brute_force_sum_of_costs(adj, starts, goals, vanish)
-    result = cbs(adj, starts, goals, budget_s=None, max_nodes=20_000, vanish=vanish)
+    optimum = brute_force_sum_of_costs(adj, starts, goals, vanish, follow)
+    result = cbs(adj, starts, goals, budget_s=None, max_nodes=20_000, vanish=vanish, follow=follow)
     if optimum is None:
         assert result.status != "solved"
         return
     assert result.status == "solved"
-    assert_valid(adj, starts, goals, result.paths, vanish)
+    assert_valid(adj, starts, goals, result.paths, vanish, follow)
     assert result.cost == optimum
-    pp = prioritized_plan(adj, starts, goals, vanish=vanish)
+    pp = prioritized_plan(adj, starts, goals, vanish=vanish, follow=follow)
     if pp is not None:
-        assert_valid(adj, starts, goals, pp, vanish)
+        assert_valid(adj, starts, goals, pp, vanish, follow)
         assert sum_of_costs(pp) >= result.cost
 
 
@@ -246,8 +280,12 @@ def test_prioritized_collision_free_on_larger_random_cases(seed):
 def test_first_conflict_finds_vertex_and_swap():
     assert first_conflict([[0, 1, 2], [2, 1, 0]])[:2] == ("vertex", 0)
     assert first_conflict([[0, 1], [1, 0]]) == ("swap", 0, 1, 0, 1, 0)
-    # Following is no conflict; a robot resting at its goal conflicts with a later visitor.
-    assert first_conflict([[0, 1, 2], [1, 2, 3]]) is None
+    # Following a lower index is no conflict, following a higher one is (the executor's decision
+    # order), unless following is free; a robot resting at its goal conflicts with a later visitor.
+    assert first_conflict([[1, 2, 3], [0, 1, 2]]) is None
+    assert first_conflict([[0, 1, 2], [1, 2, 3]]) == ("follow", 0, 1, 1, 0)
+    assert first_conflict([[0, 1, 2], [1, 2, 3]], follow="any") is None
+    assert first_conflict([[0, 1], [1]], vanish=[False, True]) is None  # robot 1 left the floor at t = 0
     assert first_conflict([[2], [0, 1, 2]]) == ("vertex", 0, 1, 2, 2)
     assert first_conflict([[2], [0, 1, 2]], vanish=[True, False]) is None
 

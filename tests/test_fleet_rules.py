@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from qlmujoco.fleet import kernels, rules
+from qlmujoco.fleet import kernels, rules, tasks
 from qlmujoco.fleet.executor import _arrays, run_from_positions
 from qlmujoco.fleet.layout import DOWN, LEFT, RIGHT, UP, WAIT, load_library
 from qlmujoco.fleet.tasks import CARRY, DONE, RETURN, TO_BAY, Books
@@ -35,7 +35,7 @@ def test_encode_decode(lib):
         rules.encode(lib, 106, 0, 0, 0)
 
 
-def step(lib, cells, actions, p, d, stage, books=((), ())):
+def step(lib, cells, actions, p, d, stage, books=((), ()), handover="ours"):
     """One fleet step from hand-placed robots; returns (rewards, events, collided, new cells, stage, p, d)."""
     n = len(cells)
     pos = np.array([lib.node(c) for c in cells], dtype=np.int64)
@@ -43,7 +43,7 @@ def step(lib, cells, actions, p, d, stage, books=((), ())):
     active = np.ones(n, dtype=np.bool_)
     rewards, events = np.zeros(n), np.zeros(n, dtype=np.int64)
     bb, bd = (np.array(x, dtype=np.int64) for x in books)
-    collided = kernels.fleet_step(*_arrays(lib), W.as_array(), pos, p, d, stage, active,
+    collided = kernels.fleet_step(*_arrays(lib, handover), W.as_array(), pos, p, d, stage, active,
                                   np.array(actions, dtype=np.int64), np.zeros(1, dtype=np.int64), bb, bd,
                                   rewards, events)
     return rewards, events, collided, [lib.cell(k) for k in pos], stage, p, d
@@ -143,3 +143,83 @@ def test_replay_rejects_invalid_motion(lib, walker, returner_at_3, problem):
     positions = np.array([[n(a), n(b)] for a, b in zip(walker, returner)])
     run = run_from_positions(lib, Books(bay=[4], delivery=[0]), positions)
     assert not run.success and problem in run.failure, run.failure
+
+
+def test_replay_holds_the_executors_decision_order(lib):
+    # Robot 1 leaves (0,1,4) to the right and robot 0 moves in behind it in the same step: robot 0
+    # decided first and saw the node taken, so the executor can never do this; robot 1 following
+    # robot 0 is fine. Both robots have no book and return to bays (0,0,5) and (0,0,4).
+    n = lib.node
+    ahead_is_higher = np.array([[n((0, 1, 3)), n((0, 1, 4))], [n((0, 1, 4)), n((0, 1, 5))],
+                                [n((0, 0, 4)), n((0, 0, 5))]])
+    run = run_from_positions(lib, Books(bay=[], delivery=[]), ahead_is_higher)
+    assert not run.success and "higher-indexed robot left" in run.failure
+    assert run_from_positions(lib, Books(bay=[], delivery=[]), ahead_is_higher, follow="any").success
+    ahead_is_lower = ahead_is_higher[:, ::-1]
+    assert run_from_positions(lib, Books(bay=[], delivery=[]), ahead_is_lower).success
+
+
+def floor1_stream(lib):
+    """One robot, two books: bay 0 -> 'i' (floor 1), then bay 4 -> 'a' (floor 0); its shortest
+    path, start on bay 0: the whole stream's nodes, and the time it is back on floor 0."""
+    i, a = next(k for k, c in enumerate(lib.delivery) if c == (1, 5, 2)), 0
+    books = Books(bay=[0, 4], delivery=[i, a])
+    legs = [(lib.bay_nodes[0], lib.delivery_nodes[i]), (lib.delivery_nodes[i], lib.bay_nodes[4]),
+            (lib.bay_nodes[4], lib.delivery_nodes[a])]
+    path = [int(lib.bay_nodes[0])]
+    for u, v in legs:
+        while path[-1] != v:  # one step down the BFS distance
+            path.append(next(m for m in lib.neighbours(path[-1]) if lib.dist[m, v] == lib.dist[path[-1], v] - 1))
+    ret = lib.bay_nodes[np.argmin(lib.dist[lib.delivery_nodes[a], lib.bay_nodes])]
+    while path[-1] != ret:
+        path.append(next(m for m in lib.neighbours(path[-1]) if lib.dist[m, ret] == lib.dist[path[-1], ret] - 1))
+    delivered = path.index(int(lib.delivery_nodes[i]))
+    back = next(t for t in range(delivered, len(path)) if lib.cell(path[t])[0] == 0)
+    return books, np.array(path)[:, None], delivered, back
+
+
+def test_handover_after_a_floor_1_delivery(lib):
+    books, positions, delivered, back = floor1_stream(lib)
+    ours = run_from_positions(lib, books, positions)
+    authors = run_from_positions(lib, books, positions, handover="authors")
+    assert ours.success and authors.success and ours.total_steps == authors.total_steps == len(positions) - 1
+    # Ours: the next book at the delivery point. The authors': returning until the first floor-0 cell.
+    assert ours.stages[delivered, 0] == TO_BAY and ours.goals[delivered, 0] == lib.bay_nodes[4]
+    assert (authors.stages[delivered:back, 0] == RETURN).all() and authors.goals[delivered, 0] == -1
+    assert authors.stages[back, 0] == TO_BAY and authors.goals[back, 0] == lib.bay_nodes[4]
+    assert back - delivered == lib.dist[lib.delivery_nodes[books.delivery[0]], lib.channel_nodes[:, 0]].min()
+    np.testing.assert_array_equal(ours.stages[:delivered], authors.stages[:delivered])
+    np.testing.assert_array_equal(ours.stages[back:], authors.stages[back:])  # the same from floor 0 on
+    # On floor 0 the two rules agree: delivering 'a' (0,2,0) with a book left hands it out at once.
+    for rule in ("ours", "authors"):
+        _, e, _, _, stage, p, _ = step(lib, [(0, 1, 0)], [DOWN], [CENTRAL], [0], [CARRY], books=([3], [5]),
+                                       handover=rule)
+        assert e[0] == kernels.DELIVERY and (stage[0], p[0]) == (TO_BAY, 3)
+
+
+def test_a_returning_robot_takes_a_book_before_it_can_finish(lib):
+    kind = tasks.node_kinds(lib, "authors")
+    pos = np.array([lib.bay_nodes[2]])
+    p, d, stage, active, qptr = kernels.queue_state(1)
+    stage[0] = RETURN
+    event = kernels.apply_event(0, pos, stage, p, d, active, qptr, np.array([4]), np.array([7]), lib.bay_nodes,
+                                lib.delivery_nodes, kind)
+    assert event == kernels.HANDOVER and (stage[0], p[0], d[0]) == (TO_BAY, 4, 7) and active[0]
+    event = kernels.apply_event(0, pos, stage, p, d, active, qptr, np.array([4]), np.array([7]), lib.bay_nodes,
+                                lib.delivery_nodes, kind)
+    assert event == kernels.NO_EVENT  # on bay 2 with a book for bay 4
+    assert (tasks.node_kinds(lib, "ours") & tasks.HANDOVER_NODE).all()
+    on_floor_0 = (tasks.node_kinds(lib, "authors") & tasks.HANDOVER_NODE) > 0
+    np.testing.assert_array_equal(on_floor_0, lib.cells[:, 0] == 0)
+
+
+def test_stacked_manhattan_is_the_authors_grid(lib):
+    # The authors' grid: floor 0 rows 0-8, floor 1 below it upside down (their 83 and 87 are
+    # floor 1's channels at row 9): D_M = |dx| + |dy| on it, no detour to the channel.
+    stacked = rules.stacked_manhattan(lib)
+    a, b = lib.node((0, 0, 4)), lib.node((1, 1, 1))  # the central bay and 'o'
+    assert stacked[a, b] == abs(0 - (17 - 1)) + abs(4 - 1) == 19
+    assert lib.manhattan[a, b] == (8 + 2) + 1 + (7 + 1)  # ours: to channel (8,2), ride, on to (1,1)
+    same = lib.cells[:, 0][:, None] == lib.cells[:, 0][None, :]
+    np.testing.assert_array_equal(stacked[same], lib.manhattan[same])  # one floor: the same
+    assert (stacked <= lib.manhattan + 1e-12).all()

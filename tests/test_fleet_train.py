@@ -54,14 +54,19 @@ def test_levels_partition_by_distance(lib):
     assert max(len(lv) for lv in levels) - min(len(lv) for lv in levels) <= 1
 
 
+TABLES_4_5 = train.TrainConfig(fleet_scale=1, certify=False)
+"""The dissertation's budgets alone (no certificate, Table 5's stage 4)."""
+
+
 @pytest.fixture(scope="module")
 def trained(lib):
-    return train.train_curriculum(lib, seed=3)
+    return train.train_curriculum(lib, TABLES_4_5, seed=3)
 
 
 def test_curriculum_budgets(trained):
     eps = {s: sum(r.episodes for r in trained.levels if r.stage == s) for s in (1, 2, 3, 4)}
     assert eps == {1: 7_500, 2: 3_750, 3: 2_700, 4: 10_000}  # stages 1-3: Table 6's 13,950; stage 4: Table 5
+    assert trained.repairs == () and trained.certificate == {}
     assert len(trained.levels) == 45  # section 3.4.1's 45 curriculum levels
     rec = [r.episodes for r in trained.levels if r.phase == "recognition"][:6]
     aug = [r.episodes for r in trained.levels if r.phase == "augmentation"][:6]
@@ -70,10 +75,31 @@ def test_curriculum_budgets(trained):
     assert trained.q.shape == (381_600, 5) and np.isfinite(trained.q).all()
 
 
+def test_default_stage_4_runs_ten_times_table_5():
+    small = parse_library(SMALL)
+    config = train.TrainConfig(episode_scale=0.01, certify=False)
+    assert config.fleet_scale == train.FLEET_SCALE == 10
+    res = train.train_curriculum(small, config, seed=0)
+    got = [r.episodes for r in res.levels if r.stage == 4]
+    assert got == [round(e * 10 * 0.01) for _, _, e in train.FLEET_LEVELS] == [500, 300, 200]
+
+
+def test_transfer_to_neighbours_keeps_the_states_it_is_told_to():
+    q = np.zeros((2 * kernels.N_BITS, 5))
+    q[0] = q[kernels.N_BITS] = [10, 15, 20, 35, -5]
+    keep = np.zeros(q.shape[0], dtype=bool)
+    keep[kernels.N_BITS + 3] = True  # the second state's pattern 3 was learned
+    q[kernels.N_BITS + 3] = 7.0
+    assert train.transfer_to_neighbours(q, keep=keep) == 2 * 15 - 1
+    np.testing.assert_allclose(q[kernels.N_BITS + 3], 7.0)
+    np.testing.assert_allclose(q[3], [-100, -100, 16, 28, -4])  # robots up and down: 80 %, -100 onto them
+    np.testing.assert_allclose(q[kernels.N_BITS + 4], [8, 12, -100, 28, -4])  # not kept: copied
+
+
 def test_training_is_bit_reproducible(lib, trained):
-    again = train.train_curriculum(lib, seed=3)
+    again = train.train_curriculum(lib, TABLES_4_5, seed=3)
     assert np.array_equal(again.q, trained.q)
-    other = train.train_curriculum(lib, seed=4, stages=(1,))
+    other = train.train_curriculum(lib, TABLES_4_5, seed=4, stages=(1,))
     assert not np.array_equal(other.q[: trained.q.shape[0] // 2], trained.q[: trained.q.shape[0] // 2])
 
 

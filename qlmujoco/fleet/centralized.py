@@ -10,7 +10,12 @@ Model (standard multi-agent path finding, MAPF). The map is a graph given as an 
 a neighbour or keeps it where it is (waiting is always allowed). Two robots conflict when they are
 in the same node at the same time (vertex conflict) or traverse the same edge in opposite
 directions in the same step (swap conflict). Following, i.e. moving into a node that another robot
-leaves in the same step, is allowed, as in the fleet executor. A path is a list of nodes, entry k
+leaves in the same step, is the fleet executor's rule (`rules` RULES 3: robots decide one after
+the other in index order, so a robot sees the node of a lower-indexed robot already vacated and
+that of a higher-indexed one still taken): robot a may follow robot b only if a > b, otherwise it
+is a follow conflict (``follow="index"``, the default, the same rule for every method; rotations
+of following robots are then impossible too). ``follow="any"`` allows following in any order, as
+MAPF usually does; the fleet study measures what that freedom is worth. A path is a list of nodes, entry k
 being the robot's node at time ``start_time + k``; after its last entry the robot rests there
 (it stays in the graph: resting robots block other robots, "goal reservations").
 The cost of a path is its number of steps, ``len(path) - 1``, waits included; a fleet's cost is
@@ -46,7 +51,7 @@ from . import kernels
 from .executor import FleetRun, run_from_positions
 from .layout import Library
 from .rules import MAX_FLEET_STEPS
-from .tasks import CARRY, RETURN, TO_BAY, Books, Task
+from .tasks import CARRY, RETURN, TO_BAY, Books, Task, node_kinds
 
 Adjacency = tuple[tuple[int, ...], ...]
 """``neighbors[node]``: the nodes one move away from ``node`` (waiting is implicit)."""
@@ -116,16 +121,25 @@ class ReservationTable:
     move: set[tuple[int, int, int]] = field(default_factory=set)
     resting: dict[int, int] = field(default_factory=dict)
 
-    def add_path(self, path: Sequence[int], start_time: int, vanish: bool = False) -> None:
+    def add_path(self, path: Sequence[int], start_time: int, vanish: bool = False, follow: int = 0) -> None:
         """Reserve another robot's ``path`` (node at ``start_time + k`` = ``path[k]``) and, unless
         it ``vanish``-es at its end (a robot that has finished leaves the floor), its rest at the
-        last node from the path's end on. Its moves u -> v forbid the swap v -> u."""
+        last node from the path's end on. Its moves u -> v forbid the swap v -> u.
+
+        ``follow`` (the index rule of the module doc): +1 when the other robot has the higher
+        index (the planned robot may not enter a node at t + 1 that it held at t), -1 when it has
+        the lower index (the planned robot may not hold a node at t that it enters at t + 1), 0
+        when following is free."""
         for k, node in enumerate(path):
             self.vertex.add((node, start_time + k))
         for k in range(len(path) - 1):
             u, v = path[k], path[k + 1]
             if u != v:
                 self.move.add((v, u, start_time + k))
+                if follow > 0:
+                    self.vertex.add((u, start_time + k + 1))
+                elif follow < 0:
+                    self.vertex.add((v, start_time + k))
         if vanish:
             return
         end = path[-1]
@@ -264,14 +278,18 @@ def _unwind(parent: dict, k: tuple[int, int]) -> list[int]:
     return nodes
 
 
-def first_conflict(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | None = None) -> tuple | None:
+def first_conflict(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | None = None,
+                   follow: str = "index") -> tuple | None:
     """The earliest conflict between paths that start at the same time (each robot resting at its
-    last node after its path ends, unless ``vanish[i]``: then it has left), or None.
+    last node after its path ends, unless ``vanish[i]``: then it has left), or None. Path index =
+    robot index.
 
     Returns:
         ``("vertex", a, b, node, t)``: robots a < b both at ``node`` at time t (relative to the
         paths' start); or ``("swap", a, b, u, v, t)``: a moves u -> v while b moves v -> u between
-        t and t + 1. Vertex conflicts at time t come before swaps between t and t + 1.
+        t and t + 1; or, with ``follow="index"``, ``("follow", a, b, node, t)``: robot a < b enters
+        ``node`` at t + 1 that robot b held at t. Vertex conflicts at time t come before swaps and
+        follows between t and t + 1.
     """
     n = len(paths)
     if n < 2:
@@ -297,6 +315,25 @@ def first_conflict(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | None
                 j = moves.get((v, u))
                 if j is not None and i < j:
                     return ("swap", i, j, u, v, t)
+            if follow == "index":
+                conflict = _first_follow(at, n, t)
+                if conflict is not None:
+                    return conflict
+    return None
+
+
+def _first_follow(at, n: int, t: int) -> tuple | None:
+    """A robot a entering at t + 1 a node that a robot b > a held at t and is still on the floor
+    at t + 1 (the index rule; a robot that vanished at t has left before the step)."""
+    held = {}
+    for i in range(n):
+        node = at(i, t)
+        if node >= 0 and at(i, t + 1) >= 0:
+            held[node] = i
+    for a in range(n):
+        u, v = at(a, t), at(a, t + 1)
+        if v >= 0 and u != v and held.get(v, -1) > a:
+            return ("follow", a, held[v], v, t)
     return None
 
 
@@ -314,8 +351,10 @@ def _presence(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | None):
     return at
 
 
-def count_conflicts(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | None = None) -> int:
-    """Number of (robot pair, time) vertex and swap conflicts among ``paths`` (CBS tie-break)."""
+def count_conflicts(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | None = None,
+                    follow: str = "index") -> int:
+    """Number of (robot pair, time) vertex, swap and (``follow="index"``) follow conflicts among
+    ``paths`` (CBS tie-break)."""
     length = max((len(p) for p in paths), default=0)
     at = _presence(paths, vanish)
     total = 0
@@ -326,6 +365,9 @@ def count_conflicts(paths: Sequence[Sequence[int]], vanish: Sequence[bool] | Non
             pairs = [(at(i, t), at(i, t + 1)) for i in range(len(paths))]
             moves = {(u, v) for u, v in pairs if u != v and v >= 0}
             total += sum(1 for u, v in moves if (v, u) in moves) // 2
+            if follow == "index":
+                held = {u: i for i, (u, v) in enumerate(pairs) if u >= 0 and v >= 0}
+                total += sum(1 for a, (u, v) in enumerate(pairs) if v >= 0 and u != v and held.get(v, -1) > a)
     return total
 
 
@@ -351,11 +393,13 @@ def prioritized_plan(
     reservations: ReservationTable | None = None,
     max_time: int | None = None,
     vanish: Sequence[bool] | None = None,
+    follow: str = "index",
 ) -> list[list[int]] | None:
     """Prioritized planning (Silver 2005, "Cooperative Pathfinding"; Erdmann and Lozano-Perez
     1987): robots are planned one at a time with `space_time_astar`, each against the paths of
-    the robots planned before it (and their rests at their goals). Fast, not complete: a robot
-    planned early can wall in one planned later, and the result depends on the order.
+    the robots planned before it (and their rests at their goals), with the follow rule
+    ``follow`` (module doc). Fast, not complete: a robot planned early can wall in one planned
+    later, and the result depends on the order.
 
     Args:
         starts: node of each robot at ``start_time``.
@@ -375,24 +419,40 @@ def prioritized_plan(
     order = range(len(starts)) if order is None else order
     if sorted(order) != list(range(len(starts))):
         raise ValueError(f"order {list(order)} is not a permutation of 0..{len(starts) - 1}")
-    table = ReservationTable()
-    if reservations is not None:
-        table.vertex |= reservations.vertex
-        table.move |= reservations.move
-        table.resting.update(reservations.resting)
-    # Robots not yet planned stand at their starts at start_time.
-    for i, s in enumerate(starts):
-        table.vertex.add((s, start_time))
+    _check_follow(follow)
     paths: list[list[int] | None] = [None] * len(starts)
     for i in order:
-        table.vertex.discard((starts[i], start_time))
+        table = ReservationTable()
+        if reservations is not None:
+            table.vertex |= reservations.vertex
+            table.move |= reservations.move
+            table.resting.update(reservations.resting)
+        # Robots not yet planned stand at their starts at start_time.
+        table.vertex |= {(s, start_time) for j, s in enumerate(starts) if j != i and paths[j] is None}
+        for j, other in enumerate(paths):
+            if other is not None:
+                table.add_path(other, start_time, vanish[j], _follow_sign(follow, i, j))
         path = space_time_astar(neighbors, starts[i], goals[i], table, start_time=start_time, max_time=max_time,
                                 vanish=vanish[i])
         if path is None:
             return None
         paths[i] = path
-        table.add_path(path, start_time, vanish[i])
     return paths
+
+
+FOLLOW_RULES = ("index", "any")
+
+
+def _check_follow(follow: str) -> None:
+    if follow not in FOLLOW_RULES:
+        raise ValueError(f"follow must be one of {FOLLOW_RULES}, got {follow!r}")
+
+
+def _follow_sign(follow: str, planned: int, other: int) -> int:
+    """`ReservationTable.add_path`'s ``follow`` for robot ``planned`` against robot ``other``."""
+    if follow == "any":
+        return 0
+    return 1 if other > planned else -1
 
 
 @dataclass(frozen=True)
@@ -437,6 +497,7 @@ def cbs(
     budget_s: float | None = 1.0,
     max_nodes: int | None = None,
     vanish: Sequence[bool] | None = None,
+    follow: str = "index",
 ) -> CBSResult:
     """Conflict-based search (Sharon, Stern, Felner and Sturtevant 2015, "Conflict-based search for
     optimal multi-agent pathfinding", Artificial Intelligence 219, 40-66), minimising the sum of
@@ -459,10 +520,14 @@ def cbs(
             the machine and its load; give ``max_nodes`` for a reproducible one.
         max_nodes: budget of high-level expansions; None: none.
         vanish: per robot, whether it leaves the graph at its goal (then it rests nowhere).
+        follow: the follow rule (module doc): ``"index"`` splits a follow conflict (robot a < b
+            entering at t + 1 the node b held at t) into "a not there at t + 1" and "b not there
+            at t"; ``"any"`` allows following.
 
     Returns:
         A `CBSResult`.
     """
+    _check_follow(follow)
     t_begin = time.perf_counter()
     _check_starts(starts, len(goals))
     goal_sets = [_goal_set(g) for g in goals]
@@ -482,7 +547,7 @@ def cbs(
     if any(p is None for p in root_paths):
         return CBSResult(None, "infeasible", 0, time.perf_counter() - t_begin)
     counter = itertools.count()
-    open_heap = [(sum_of_costs(root_paths), count_conflicts(root_paths, vanish), next(counter),
+    open_heap = [(sum_of_costs(root_paths), count_conflicts(root_paths, vanish, follow), next(counter),
                   (no_constraints,) * n, root_paths)]
     expanded = 0
     while open_heap:
@@ -492,12 +557,15 @@ def cbs(
             return CBSResult(None, "budget", expanded, time.perf_counter() - t_begin)
         cost, _, _, constraints, paths = heapq.heappop(open_heap)
         expanded += 1
-        conflict = first_conflict(paths, vanish)
+        conflict = first_conflict(paths, vanish, follow)
         if conflict is None:
             return CBSResult(paths, "solved", expanded, time.perf_counter() - t_begin)
         if conflict[0] == "vertex":
             _, a, b, node, t = conflict
             splits = ((a, (node, start_time + t)), (b, (node, start_time + t)))
+        elif conflict[0] == "follow":
+            _, a, b, node, t = conflict
+            splits = ((a, (node, start_time + t + 1)), (b, (node, start_time + t)))
         else:
             _, a, b, u, v, t = conflict
             splits = ((a, (u, v, start_time + t)), (b, (v, u, start_time + t)))
@@ -509,8 +577,8 @@ def cbs(
                 continue
             child_paths = list(paths)
             child_paths[agent] = path
-            heapq.heappush(open_heap, (sum_of_costs(child_paths), count_conflicts(child_paths, vanish), next(counter),
-                                       tuple(child), child_paths))
+            heapq.heappush(open_heap, (sum_of_costs(child_paths), count_conflicts(child_paths, vanish, follow),
+                                       next(counter), tuple(child), child_paths))
     return CBSResult(None, "infeasible", expanded, time.perf_counter() - t_begin)
 
 
@@ -679,7 +747,7 @@ class _FleetPlanner:
     against all the other plans, so a robot that finds no new path can keep its old one."""
 
     def __init__(self, library: Library, books: Books, starts: np.ndarray, method: str, budget_s, max_nodes,
-                 max_steps: int):
+                 max_steps: int, handover: str = "ours", follow: str = "index"):
         self.library = library
         self.adj = library_adjacency(library)
         self.method, self.budget_s, self.max_nodes, self.max_steps = method, budget_s, max_nodes, max_steps
@@ -688,8 +756,8 @@ class _FleetPlanner:
         self.p, self.d, self.stage, self.active, self.qptr = kernels.queue_state(n)
         self.book_bay, self.book_dp = books.bay.copy(), books.delivery.copy()
         self.bay_nodes, self.dp_nodes = library.bay_nodes, library.delivery_nodes
-        self.is_bay = np.zeros(library.n_nodes, dtype=np.bool_)
-        self.is_bay[self.bay_nodes] = True
+        self.kind = node_kinds(library, handover)
+        self.follow = follow
         # plans[i] = (t0, path, vanish): node at time t0 + k is path[k]; None once done.
         self.plans: list[tuple[int, list[int], bool] | None] = [(0, [int(s)], False) for s in starts]
         self.version = 0  # bumped whenever a plan changes or a robot leaves
@@ -700,7 +768,7 @@ class _FleetPlanner:
     # -- queue rule ----------------------------------------------------------------------------
     def start(self) -> None:
         kernels.start_robots(self.pos, self.p, self.d, self.stage, self.active, self.qptr, self.book_bay,
-                             self.book_dp, self.bay_nodes, self.dp_nodes, self.is_bay)
+                             self.book_dp, self.bay_nodes, self.dp_nodes, self.kind)
         for i in np.flatnonzero(~self.active):
             self.plans[i] = None
 
@@ -710,7 +778,7 @@ class _FleetPlanner:
         for i in range(len(self.pos)):
             if self.active[i]:
                 event = kernels.apply_event(i, self.pos, self.stage, self.p, self.d, self.active, self.qptr,
-                                            self.book_bay, self.book_dp, self.bay_nodes, self.dp_nodes, self.is_bay)
+                                            self.book_bay, self.book_dp, self.bay_nodes, self.dp_nodes, self.kind)
                 if event != kernels.NO_EVENT:
                     out.append(i)
                 if event == kernels.FINISH:
@@ -750,7 +818,7 @@ class _FleetPlanner:
             if j == i or plan is None:
                 continue
             t0, path, vanish = plan
-            table.add_path(path[min(t - t0, len(path) - 1):], t, vanish)
+            table.add_path(path[min(t - t0, len(path) - 1):], t, vanish, _follow_sign(self.follow, i, j))
         return table
 
     def plan_alone(self, i: int, t: int) -> bool:
@@ -836,7 +904,7 @@ class _FleetPlanner:
                 goals[k] = free
         self.counts["cbs_calls"] += 1
         result = cbs(self.adj, [int(self.pos[i]) for i in robots], goals, start_time=t, budget_s=self.budget_s,
-                     max_nodes=self.max_nodes, vanish=vanish)
+                     max_nodes=self.max_nodes, vanish=vanish, follow=self.follow)
         self.counts["cbs_seconds"] += result.seconds
         if result.status != "solved":
             self.counts["cbs_fallbacks"] += 1
@@ -858,6 +926,8 @@ def run_centralized_detailed(
     max_steps: int = MAX_FLEET_STEPS,
     starts: Sequence[int] | None = None,
     max_nodes: int | None = None,
+    handover: str = "ours",
+    follow: str = "index",
 ) -> CentralizedRun:
     """`run_centralized` with the planner's `PlanStats`."""
     if method not in METHODS:
@@ -872,7 +942,8 @@ def run_centralized_detailed(
     if len(starts) != n_robots:
         raise ValueError(f"n_robots is {n_robots} but {len(starts)} start nodes were given")
     t_begin = time.perf_counter()
-    fleet = _FleetPlanner(library, books, starts, method, budget_s, max_nodes, int(max_steps))
+    _check_follow(follow)
+    fleet = _FleetPlanner(library, books, starts, method, budget_s, max_nodes, int(max_steps), handover, follow)
     fleet.start()
     positions = [fleet.pos.copy()]
     t = 0
@@ -891,7 +962,8 @@ def run_centralized_detailed(
         elif fleet.stalled:
             fleet.retry_stalled(t)
     failure = "" if not fleet.active.any() else f"step cap: not finished within {max_steps} steps"
-    run = run_from_positions(library, books, np.array(positions), max_steps=max_steps, failure=failure)
+    run = run_from_positions(library, books, np.array(positions), max_steps=max_steps, failure=failure,
+                             handover=handover, follow=follow)
     stats = PlanStats(**fleet.counts, seconds=time.perf_counter() - t_begin)
     return CentralizedRun(run, stats)
 
@@ -906,6 +978,8 @@ def run_centralized(
     max_steps: int = MAX_FLEET_STEPS,
     starts: Sequence[int] | None = None,
     max_nodes: int | None = None,
+    handover: str = "ours",
+    follow: str = "index",
 ) -> FleetRun:
     """Serve a book stream with centrally planned motion and the fleet's queue rule.
 
@@ -940,12 +1014,16 @@ def run_centralized(
         max_steps: step cap; a run not finished by then fails.
         starts: the start nodes when ``books`` is a bare `Books`.
         max_nodes: CBS budget in high-level expansions per event (None: none).
+        handover: the queue rule's hand-over (`tasks.HANDOVER_RULES`); a hand-over on floor 0
+            (the authors' rule) is an assignment event like the others.
+        follow: the follow rule (module doc): ``"index"`` (default) the fleet executor's, checked
+            by `executor.run_from_positions`; ``"any"`` lets robots follow in any order.
 
     Returns:
         An `executor.FleetRun`; it never hangs: the loop stops at ``max_steps``.
     """
     return run_centralized_detailed(library, books, n_robots, method, budget_s=budget_s, max_steps=max_steps,
-                                    starts=starts, max_nodes=max_nodes).run
+                                    starts=starts, max_nodes=max_nodes, handover=handover, follow=follow).run
 
 
 def main(argv: list[str] | None = None) -> int:

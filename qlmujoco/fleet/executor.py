@@ -19,13 +19,14 @@ import numpy as np
 from . import kernels
 from .layout import Library
 from .rules import MAX_FLEET_STEPS, Rewards
-from .tasks import Books, Task
+from .tasks import Books, Task, node_kinds
 
 _REPLAY_PROBLEMS = {
     1: "a robot jumped: consecutive nodes are not one move apart",
     2: "two robots on one node",
     3: "two robots swapped nodes",
     4: "a robot moved after it was done",
+    5: "a robot moved onto the node a higher-indexed robot left in the same step (robots decide in index order)",
 }
 
 
@@ -70,29 +71,36 @@ class FleetRun:
         return float(self.total_steps) / self.n_robots
 
 
-def _arrays(library: Library):
-    is_bay = np.zeros(library.n_nodes, dtype=np.bool_)
-    is_bay[library.bay_nodes] = True
-    return library.next_node, library.manhattan, library.bay_nodes, library.delivery_nodes, is_bay
+def _arrays(library: Library, handover: str = "ours"):
+    """The kernels' map arrays: next_node, manhattan, bay_nodes, dp_nodes, `tasks.node_kinds`."""
+    return (library.next_node, library.manhattan, library.bay_nodes, library.delivery_nodes,
+            node_kinds(library, handover))
 
 
 def run_from_positions(library: Library, books: Books, positions: np.ndarray, *,
-                       max_steps: int = MAX_FLEET_STEPS, failure: str = "") -> FleetRun:
+                       max_steps: int = MAX_FLEET_STEPS, failure: str = "", handover: str = "ours",
+                       follow: str = "index") -> FleetRun:
     """Score a trajectory with the queue rule; invalid motion or an unfinished task is a failure.
 
     Args:
         positions: int (T + 1, n_robots) node ids; row 0 holds the start nodes.
         failure: a reason the caller already knows the run failed for (kept if nothing else is wrong).
+        handover: the queue rule's hand-over (`tasks.HANDOVER_RULES`).
+        follow: ``"index"``: a robot may move onto a node another robot left in the same step only
+            if that robot has the lower index (it decided first, `rules` RULES 3), as in
+            `run_policy`; ``"any"``: in any order (`centralized` measures the difference).
     """
+    if follow not in ("index", "any"):
+        raise ValueError(f"follow must be 'index' or 'any', got {follow!r}")
     books.check(library)
     positions = np.ascontiguousarray(positions, dtype=np.int64)
     if positions.ndim != 2 or positions.shape[0] < 1 or positions.shape[1] < 1:
         raise ValueError(f"positions must be (T + 1, n_robots), got shape {positions.shape}")
     if positions.min() < 0 or positions.max() >= library.n_nodes:
         raise ValueError(f"positions hold node ids outside 0..{library.n_nodes - 1}")
-    next_node, _, bay_nodes, dp_nodes, is_bay = _arrays(library)
+    next_node, _, bay_nodes, dp_nodes, kind = _arrays(library, handover)
     stages, goals, steps, delivered, bad_t, code = kernels.replay(
-        next_node, bay_nodes, dp_nodes, is_bay, positions, books.bay, books.delivery
+        next_node, bay_nodes, dp_nodes, kind, positions, books.bay, books.delivery, follow == "index"
     )
     done = bool((stages[-1] == kernels.DONE).all())
     if bad_t >= 0:
@@ -114,21 +122,22 @@ def run_from_positions(library: Library, books: Books, positions: np.ndarray, *,
 
 
 def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards = Rewards(),
-               max_steps: int = MAX_FLEET_STEPS) -> FleetRun:
-    """Execute ``task`` with every robot following the greedy policy of the shared table ``q``."""
+               max_steps: int = MAX_FLEET_STEPS, handover: str = "ours") -> FleetRun:
+    """Execute ``task`` with every robot following the greedy policy of the shared table ``q``,
+    books handed out by the queue rule with ``handover`` (`tasks.HANDOVER_RULES`)."""
     task.books.check(library)
     n = task.n_robots
-    next_node, manhattan, bay_nodes, dp_nodes, is_bay = _arrays(library)
+    next_node, manhattan, bay_nodes, dp_nodes, kind = _arrays(library, handover)
     pos = task.starts.copy()
     p, d, stage, active, qptr = kernels.queue_state(n)
     bb, bd = task.books.bay.copy(), task.books.delivery.copy()
-    kernels.start_robots(pos, p, d, stage, active, qptr, bb, bd, bay_nodes, dp_nodes, is_bay)
+    kernels.start_robots(pos, p, d, stage, active, qptr, bb, bd, bay_nodes, dp_nodes, kind)
     trace = np.zeros((max_steps + 1, n), dtype=np.int64)
     visited = np.zeros(q.shape[0], dtype=np.bool_)
     t, status, culprit = kernels.fleet_episode(
-        q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, rewards.as_array(),
+        q, next_node, manhattan, bay_nodes, dp_nodes, kind, rewards.as_array(),
         pos, p, d, stage, active, qptr, bb, bd,
-        kernels.FINISH, max_steps, 0.0, 0.0, 0.0, False, True,
+        kernels.FINISH, max_steps, 0.0, 0.0, 0.0, kernels.LEARN_NONE, True,
         np.zeros(1, dtype=np.uint64), visited, trace, np.zeros(n, dtype=np.int64), np.zeros(n),
     )
     failure = ""
@@ -136,4 +145,5 @@ def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards 
         failure = f"collision: robot {culprit} tried to move onto another robot at step {t}"
     elif status == kernels.STEP_CAP:
         failure = f"step cap: not finished within {max_steps} steps"
-    return run_from_positions(library, task.books, trace[: t + 1], max_steps=max_steps, failure=failure)
+    return run_from_positions(library, task.books, trace[: t + 1], max_steps=max_steps, failure=failure,
+                              handover=handover)

@@ -15,13 +15,18 @@ import numpy as np
 
 from ..qlearning import _next_random
 from .layout import N_ACTIONS, WAIT
-from .tasks import CARRY, DONE, RETURN, TO_BAY
+from .tasks import BAY_NODE, CARRY, DONE, HANDOVER_NODE, RETURN, TO_BAY
 
 N_BITS = 16
-NO_EVENT, PICKUP, DELIVERY, FINISH = 0, 1, 2, 3
+NO_EVENT, PICKUP, DELIVERY, FINISH, HANDOVER = 0, 1, 2, 3, 4
 OK, COLLISION, STEP_CAP = 0, 1, 2
 R_STEP, R_WAIT, R_COLLISION, R_PICKUP, R_DELIVERY, R_FINISH, R_DISTANCE = range(7)
 """Indices of the reward-weight array (`rules.Rewards.as_array`)."""
+LEARN_NONE, LEARN_ALL, LEARN_NEIGHBOURS = 0, 1, 2
+"""`fleet_episode`'s ``learn``: no update; every state; only states with a robot around (bits > 0)."""
+BOOTSTRAP_RETURN = 4
+"""Added to ``learn``: a delivery bootstraps from the state the robot would have had returning
+(its old book, stage RETURN), as the authors' code does, not from its next book's state."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -77,16 +82,26 @@ def _take_book(i, p, d, stage, qptr, book_bay, book_dp):
 
 
 @numba.njit(cache=True)
-def apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay):
-    """The queue rule (`tasks.QUEUE_RULE`) for robot ``i`` standing on ``pos[i]``; returns the event."""
+def apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind):
+    """The queue rule (`tasks.QUEUE_RULE`) for robot ``i`` standing on ``pos[i]``; returns the event.
+
+    ``kind`` is `tasks.node_kinds`: a delivery on a `HANDOVER_NODE` hands out the next book at
+    once; elsewhere the robot returns, and takes the next book on the first `HANDOVER_NODE` it
+    reaches while books are left (event HANDOVER), before it can finish on a bay."""
     node = pos[i]
     if stage[i] == TO_BAY and node == bay_nodes[p[i]]:
         stage[i] = CARRY
         return PICKUP
     if stage[i] == CARRY and node == dp_nodes[d[i]]:
-        _take_book(i, p, d, stage, qptr, book_bay, book_dp)
+        if kind[node] & HANDOVER_NODE:
+            _take_book(i, p, d, stage, qptr, book_bay, book_dp)
+        else:
+            stage[i] = RETURN
         return DELIVERY
-    if stage[i] == RETURN and is_bay[node]:
+    if stage[i] == RETURN and kind[node] & HANDOVER_NODE and qptr[0] < book_bay.shape[0]:
+        _take_book(i, p, d, stage, qptr, book_bay, book_dp)
+        return HANDOVER
+    if stage[i] == RETURN and kind[node] & BAY_NODE:
         stage[i] = DONE
         active[i] = False
         return FINISH
@@ -115,15 +130,46 @@ def assign_books(n_robots, book_bay, book_dp, p, d, stage, qptr):
 
 
 @numba.njit(cache=True)
-def start_robots(pos, p, d, stage, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay):
+def start_robots(pos, p, d, stage, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind):
     """Time 0: hand out the first books, then apply the events of the start nodes."""
     assign_books(pos.shape[0], book_bay, book_dp, p, d, stage, qptr)
     for i in range(pos.shape[0]):
-        apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay)
+        apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind)
+
+
+@numba.njit(cache=True, inline="always")
+def step_robot(i, action, next_node, pos, occ):
+    """Robot ``i``'s (available) ``action`` on the floor: a move onto a node another robot stands
+    on (``occ``, `occupancy`) is a collision and the robot stays; else it moves and ``occ`` follows.
+    Returns whether it collided."""
+    node = pos[i]
+    target = next_node[node, action]
+    collided = action != WAIT and occ[target] >= 0 and occ[target] != i
+    if not collided:
+        occ[node] = -1
+        occ[target] = i
+        pos[i] = target
+    return collided
 
 
 @numba.njit(cache=True)
-def move_robot(i, action, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+def greedy_actions(q, next_node, n_bays, n_dp):
+    """int8 (S,): the greedy action of every state, as `_best_available` chooses it (ties to
+    waiting, then to the lower action index)."""
+    out = np.empty(q.shape[0], dtype=np.int8)
+    per_node = n_bays * n_dp * 3 * N_BITS
+    for s in range(q.shape[0]):
+        node = s // per_node
+        best = WAIT
+        for a in range(N_ACTIONS):
+            if next_node[node, a] >= 0 and q[s, a] > q[s, best]:
+                best = a
+        out[s] = best
+    return out
+
+
+@numba.njit(cache=True)
+def move_robot(i, action, next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                pos, p, d, stage, active, occ, qptr, book_bay, book_dp):
     """Robot ``i`` takes its (available) ``action`` now, the robots before it having moved.
 
@@ -134,19 +180,13 @@ def move_robot(i, action, next_node, manhattan, bay_nodes, dp_nodes, is_bay, wei
     Returns:
         (reward of eq. 3.5, collided, event).
     """
-    node = pos[i]
-    target = next_node[node, action]
-    collided = action != WAIT and occ[target] >= 0 and occ[target] != i
-    if not collided:
-        occ[node] = -1
-        occ[target] = i
-        pos[i] = target
+    collided = step_robot(i, action, next_node, pos, occ)
     r = weights[R_STEP] - goal_distance(manhattan, bay_nodes, dp_nodes, pos[i], stage[i], p[i], d[i]) / (2.0 * weights[R_DISTANCE])
     if action == WAIT:
         r += weights[R_WAIT]
     if collided:
         r += weights[R_COLLISION]
-    e = apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay)
+    e = apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind)
     if e == PICKUP:
         r += weights[R_PICKUP]
     elif e == DELIVERY:
@@ -157,7 +197,7 @@ def move_robot(i, action, next_node, manhattan, bay_nodes, dp_nodes, is_bay, wei
 
 
 @numba.njit(cache=True)
-def fleet_step(next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+def fleet_step(next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                pos, p, d, stage, active, actions, qptr, book_bay, book_dp, rewards, events):
     """One step of every active robot with actions chosen beforehand, applied in index order.
 
@@ -171,7 +211,7 @@ def fleet_step(next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
         events[i] = NO_EVENT
         if active[i]:
             rewards[i], collided[i], events[i] = move_robot(
-                i, actions[i], next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+                i, actions[i], next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                 pos, p, d, stage, active, occ, qptr, book_bay, book_dp)
     return collided
 
@@ -198,7 +238,7 @@ def _choose(q, s, available, node, epsilon, rng):
 
 
 @numba.njit(cache=True)
-def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                   pos, p, d, stage, active, qptr, book_bay, book_dp,
                   terminal_event, max_steps, epsilon, alpha, gamma, learn, fail_on_collision,
                   rng, visited, trace, steps, returns):
@@ -208,8 +248,10 @@ def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
     (eq. 3.1) as the robots before it left the floor (`move_robot`). Robot state (``pos, p, d,
     stage, active``) and the queue pointer are updated in place. A robot whose event equals
     ``terminal_event`` (PICKUP, DELIVERY or FINISH) leaves the episode; FINISH is the whole task.
-    With ``learn`` every robot updates ``q`` in index order after each step (Q-learning, max over
-    the available actions of its state after the step; no bootstrap from a robot that left).
+    With ``learn`` (`LEARN_ALL`) every robot updates ``q`` in index order after each step
+    (Q-learning, max over the available actions of its state after the step; no bootstrap from a
+    robot that left); `LEARN_NEIGHBOURS` updates only the states with a robot around, `LEARN_NONE`
+    none; plus `BOOTSTRAP_RETURN`, a delivery bootstraps from the returning state.
     ``visited`` marks every
     state a robot acted from; ``trace`` (max_steps + 1, n) receives the nodes at each time when
     it has rows; ``steps[i]`` counts the steps robot i was active; ``returns[i]`` sums its rewards.
@@ -223,7 +265,10 @@ def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
     states = np.zeros(n, dtype=np.int64)
     actions = np.zeros(n, dtype=np.int64)
     rewards = np.zeros(n, dtype=np.float64)
+    events = np.zeros(n, dtype=np.int64)
+    old_book = np.zeros((n, 2), dtype=np.int64)
     was_active = np.zeros(n, dtype=np.bool_)
+    mode, return_bootstrap = learn & 3, (learn & BOOTSTRAP_RETURN) != 0
     record = trace.shape[0] > 0
     if record:
         trace[0, :] = pos
@@ -239,9 +284,11 @@ def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
             states[i] = s
             visited[s] = True
             actions[i] = _choose(q, s, available, pos[i], epsilon, rng)
+            old_book[i, 0], old_book[i, 1] = p[i], d[i]
             rewards[i], collided, event = move_robot(
-                i, actions[i], next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+                i, actions[i], next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                 pos, p, d, stage, active, occ, qptr, book_bay, book_dp)
+            events[i] = event
             steps[i] += 1
             returns[i] += rewards[i]
             if event == terminal_event and active[i]:
@@ -252,13 +299,17 @@ def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
                 return t + 1, COLLISION, i
         if record:
             trace[t + 1, :] = pos
-        if learn:
+        if mode != LEARN_NONE:
             for i in range(n):
-                if not was_active[i]:
+                if not was_active[i] or (mode == LEARN_NEIGHBOURS and states[i] % N_BITS == 0):
                     continue
                 future = 0.0
                 if active[i]:
-                    s2 = encode(pos[i], p[i], d[i], stage[i], neighbour_bits(next_node, occ, pos[i], i), n_bays, n_dp)
+                    bits = neighbour_bits(next_node, occ, pos[i], i)
+                    if return_bootstrap and events[i] == DELIVERY:
+                        s2 = encode(pos[i], old_book[i, 0], old_book[i, 1], RETURN, bits, n_bays, n_dp)
+                    else:
+                        s2 = encode(pos[i], p[i], d[i], stage[i], bits, n_bays, n_dp)
                     future = q[s2, _best_available(q, s2, available, pos[i])]
                 s, a = states[i], actions[i]
                 q[s, a] += alpha * (rewards[i] + gamma * future - q[s, a])
@@ -268,15 +319,16 @@ def fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
 
 
 @numba.njit(cache=True)
-def run_episodes(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+def run_episodes(q, next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                  pool, n_robots, n_books, terminal_event, max_steps,
-                 eps_max, eps_min, alpha, gamma, rng, visited, returns):
+                 eps_max, eps_min, alpha, gamma, rng, visited, returns, learn):
     """Training episodes; one per entry of ``returns`` (filled with the mean return per robot).
 
     Single-robot episodes (``n_robots == 1`` and ``n_books == 0``) start from a uniformly drawn
     row ``(node, p, d, stage)`` of ``pool``. Otherwise every episode draws ``n_books`` books
     (uniform bay and delivery point) and distinct uniform start nodes, and the queue rule hands
-    out the books. Epsilon follows eq. 3.6 from ``eps_max`` to ``eps_min`` over the episodes.
+    out the books. Epsilon follows eq. 3.6 from ``eps_max`` to ``eps_min`` over the episodes;
+    ``learn`` as in `fleet_episode`.
     """
     n_nodes = next_node.shape[0]
     episodes = returns.shape[0]
@@ -304,27 +356,30 @@ def run_episodes(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
                     if not clash:
                         pos[i] = cand
                         break
-            start_robots(pos, p, d, stage, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay)
+            start_robots(pos, p, d, stage, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind)
         steps = np.zeros(n_robots, dtype=np.int64)
         ret = np.zeros(n_robots, dtype=np.float64)
-        fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, is_bay, weights,
+        fleet_episode(q, next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
                       pos, p, d, stage, active, qptr, book_bay, book_dp,
-                      terminal_event, max_steps, epsilon, alpha, gamma, True, False,
+                      terminal_event, max_steps, epsilon, alpha, gamma, learn, False,
                       rng, visited, empty_trace, steps, ret)
         returns[e] = ret.mean()
 
 
 @numba.njit(cache=True)
-def replay(next_node, bay_nodes, dp_nodes, is_bay, positions, book_bay, book_dp):
+def replay(next_node, bay_nodes, dp_nodes, kind, positions, book_bay, book_dp, index_order):
     """Apply the queue rule to a given trajectory and check it is a valid fleet motion.
 
     Args:
         positions: int (T + 1, n), node of every robot at every time (a DONE robot's last node).
+        index_order: a robot may enter a node another active robot left in the same step only if
+            that robot has the lower index (`rules` RULES 3); False: in any order.
 
     Returns:
         (stage (T+1, n), goal node (T+1, n; -1 while returning or done), steps (n,),
         delivered, first bad time or -1, code: 0 valid, 1 not a move along an edge,
-        2 two active robots on one node, 3 two robots swapped, 4 a done robot moved).
+        2 two active robots on one node, 3 two robots swapped, 4 a done robot moved,
+        5 a robot entered the node a higher-indexed robot left in the same step).
     """
     t_end, n = positions.shape[0], positions.shape[1]
     stage_tr = np.zeros((t_end, n), dtype=np.int64)
@@ -352,15 +407,18 @@ def replay(next_node, bay_nodes, dp_nodes, is_bay, positions, book_bay, book_dp)
                 for j in range(n):
                     if j != i and active[j] and positions[t - 1, j] == pos[i] and pos[j] == prev and prev != pos[i] and bad_t < 0:
                         bad_t, code = t, 3
+                    if (index_order and j > i and active[j] and positions[t - 1, j] == pos[i] and prev != pos[i]
+                            and pos[j] != pos[i] and bad_t < 0):
+                        bad_t, code = t, 5
         for i in range(n):
             for j in range(i + 1, n):
                 if active[i] and active[j] and pos[i] == pos[j] and bad_t < 0:
                     bad_t, code = t, 2
         if t == 0:
-            start_robots(pos, p, d, stage, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay)
+            start_robots(pos, p, d, stage, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind)
         for i in range(n):
             if active[i] and t > 0:
-                if apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, is_bay) == DELIVERY:
+                if apply_event(i, pos, stage, p, d, active, qptr, book_bay, book_dp, bay_nodes, dp_nodes, kind) == DELIVERY:
                     delivered += 1
         for i in range(n):
             stage_tr[t, i] = stage[i]

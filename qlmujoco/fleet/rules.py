@@ -28,6 +28,9 @@ RULES the text leaves open, chosen here (and nowhere else):
    doubled (54) or all 162 cells, the success rates move within the spread between training
    seeds (README; ``python -m experiments.library_multiagent --n-cells X`` measures it).
 2. D_M across floors goes through the nearest channel, the ride counting as one move (layout).
+   The authors' code stacks the floors into one 18 x 9 grid and takes the plain Manhattan
+   distance on it, without the detour to the channel (`stacked_manhattan`; ``--distance
+   stacked`` of the study measures it, README).
 3. Decisions are sequential within a step, in robot index order (section 3.4's video: "the
    yellow robot making a choice, followed by the blue robot's decision"; the authors' code does
    the same): robot i observes its state after robots 0..i-1 have moved and moves at once. So
@@ -86,6 +89,22 @@ class Rewards:
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
+
+
+def stacked_manhattan(library: Library) -> np.ndarray:
+    """float (N, N): the authors' D_M (``GridWorld.get_reward``): the two floors stacked into one
+    grid of ``2 * rows`` rows, floor 1 upside down below floor 0 so that the channel rows meet,
+    and the plain Manhattan distance on it, without the detour to a channel (RULES 2 adds it).
+
+    Raises:
+        ValueError: the library does not have two floors with its channels on the bottom border.
+    """
+    sides_ok = library.n_floors == 2 and library.channels and all(r == library.rows - 1 for r, _ in library.channels)
+    if not sides_ok:
+        raise ValueError(f"{library.name}: the stacked grid needs two floors joined by channels on the bottom row")
+    f, r, c = (library.cells[:, i] for i in range(3))
+    row = np.where(f == 0, r, 2 * library.rows - 1 - r)
+    return (np.abs(row[:, None] - row[None, :]) + np.abs(c[:, None] - c[None, :])).astype(np.float64)
 
 
 def n_states(library: Library) -> int:

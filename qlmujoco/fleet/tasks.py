@@ -15,6 +15,12 @@ The queue rule (`QUEUE_RULE`; implemented once, in `kernels.apply_events`):
   the book's delivery point delivers it and takes the next book of the queue (stage TO_BAY) or,
   when the queue is empty, goes to stage RETURN; a robot in stage RETURN standing on any bay is
   DONE: it leaves the floor (as in the authors' code) and occupies no cell from then on.
+* Hand-over (`HANDOVER_RULES`): under ``"ours"`` (the default) the next book is handed out at the
+  delivery point, as above. Under ``"authors"`` (their evaluation, ``view.py`` and
+  ``multi_agent.step``: ``if flag == 2 and gp < 81``) a robot that delivers on floor 1 goes to
+  stage RETURN and takes the next book of the queue (stage TO_BAY) on the first floor-0 cell it
+  reaches while books are left; on floor 0 nothing changes. (Their training loop,
+  ``step_agents``, hands the book out at once, as ours does.)
 * A robot's step count is the number of time steps until it is DONE (waits included).
 """
 
@@ -32,6 +38,22 @@ N_TASK_STAGES = 3
 STAGE_NAMES = ("to_bay", "carry", "return", "done")
 
 QUEUE_RULE = __doc__[__doc__.index("The queue rule") :]
+HANDOVER_RULES = ("ours", "authors")
+BAY_NODE, HANDOVER_NODE = 1, 2
+"""Bits of `node_kinds`: a service bay; a node where a robot that has delivered takes its next book."""
+
+
+def node_kinds(library: Library, handover: str = "ours") -> np.ndarray:
+    """int8 (n_nodes,): `BAY_NODE` on the service bays, `HANDOVER_NODE` where a
+    robot that has delivered takes its next book: every node (``"ours"``) or the nodes of floor 0
+    (``"authors"``; `QUEUE_RULE`)."""
+    if handover not in HANDOVER_RULES:
+        raise ValueError(f"handover must be one of {HANDOVER_RULES}, got {handover!r}")
+    kind = np.zeros(library.n_nodes, dtype=np.int8)
+    kind[library.bay_nodes] |= BAY_NODE
+    kind[library.cells[:, 0] == 0 if handover == "authors" else slice(None)] |= HANDOVER_NODE
+    kind.setflags(write=False)
+    return kind
 
 
 @dataclass(frozen=True, eq=False)

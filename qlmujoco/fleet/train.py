@@ -52,11 +52,11 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from ..files import atomic_output
-from . import kernels
+from . import certificate, kernels
 from .executor import _arrays
 from .layout import N_ACTIONS, Library
-from .rules import MAX_FLEET_STEPS, MAX_TRAIN_STEPS, Rewards, n_states
-from .tasks import CARRY, RETURN, TO_BAY
+from .rules import MAX_FLEET_STEPS, MAX_TRAIN_STEPS, Rewards, n_states, stacked_manhattan
+from .tasks import CARRY, RETURN, STAGE_NAMES, TO_BAY
 
 N_LEVELS = 6
 RECOGNITION_EPOCHS = (50, 100, 150, 200, 250, 300)
@@ -69,6 +69,16 @@ FLEET_EPSILON = 0.2
 TRANSFER_FACTOR = 0.8
 BLOCKED_VALUE = -100.0
 PLAIN_BUDGETS = (13_950, 27_900)
+FLEET_SCALE = 10.0
+"""Stage 4 runs Table 5's levels with ten times its epochs by default (RULES 11)."""
+REPAIR_EPISODES_PER_STATE = 20
+ENCOUNTER_EPISODES_PER_STATE = 10
+MIN_REPAIR_EPISODES = 200
+REPAIR_EPSILON = (0.5, 0.1)
+"""Single-robot repair episodes: epsilon by eq. 3.6 from Table 4's last epsilon_max to 0.1."""
+SINGLE_REPAIR_ROUNDS = 10
+ENCOUNTER_FULL_CHECKS = 4
+ENCOUNTER_SUBSET_ROUNDS = 4
 
 
 @dataclass(frozen=True)
@@ -77,6 +87,16 @@ class TrainConfig:
 
     Attributes:
         episode_scale: multiplies every level's epochs (1.0 is the dissertation's; for tests).
+        fleet_levels: stage 4's (robots, books, epochs), Table 5.
+        fleet_scale: multiplies stage 4's epochs on top of ``episode_scale`` (RULES 11; 1.0 is
+            Table 5's budget).
+        certify: run the convergence certificate after every stage and train from its failing
+            states (RULES 10); False gives the dissertation's budgets alone.
+        encounter_sample: check and repair a seeded sample of this many two-robot encounters
+            instead of all of them (None: all; for tests and quick runs).
+        delivery_bootstrap: ``"next_book"`` (ours) or ``"return"`` (the authors'): RULES 12.
+        distance: eq. 3.3's D_M, ``"channel"`` (ours, `rules` RULES 2) or ``"stacked"`` (the
+            authors' stacked grid, `rules.stacked_manhattan`).
     """
 
     alpha: float = 0.2
@@ -84,13 +104,30 @@ class TrainConfig:
     rewards: Rewards = field(default_factory=Rewards)
     episode_scale: float = 1.0
     fleet_levels: tuple[tuple[int, int, int], ...] = FLEET_LEVELS
+    fleet_scale: float = FLEET_SCALE
+    certify: bool = True
+    encounter_sample: int | None = None
+    delivery_bootstrap: str = "next_book"
+    distance: str = "channel"
 
     def __post_init__(self) -> None:
-        if not 0 < self.alpha <= 1 or not 0 <= self.gamma <= 1 or not self.episode_scale > 0:
+        if (not 0 < self.alpha <= 1 or not 0 <= self.gamma <= 1 or not self.episode_scale > 0
+                or not self.fleet_scale > 0 or (self.encounter_sample is not None and self.encounter_sample < 1)
+                or self.delivery_bootstrap not in ("next_book", "return") or self.distance not in ("channel", "stacked")):
             raise ValueError(f"TrainConfig out of range: {self}")
+
+    @property
+    def learn(self) -> int:
+        """`kernels.fleet_episode`'s ``learn`` for training episodes (RULES 12)."""
+        return kernels.LEARN_ALL | (kernels.BOOTSTRAP_RETURN if self.delivery_bootstrap == "return" else 0)
 
     def episodes(self, epochs: int) -> int:
         return max(1, int(round(epochs * self.episode_scale)))
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["fleet_levels"] = [list(v) for v in self.fleet_levels]
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +156,12 @@ class TrainedFleet:
     """A shared Q-table and how it was made.
 
     Attributes:
+        levels: the curriculum's levels (45 for stages 1 to 4).
         phase_visited: (phase name, distinct states visited in all its levels), Table 7's columns.
+        repairs: the certificate's forced-start training runs (RULES 10), in order.
+        certificate: `certificate` counts after every stage (``not_arriving``), at the end
+            (``not_arriving_final``) and each check (``checks``); empty without ``certify``.
+        check_seconds: wall time of the certificate's checks, s.
     """
 
     q: np.ndarray
@@ -131,14 +173,27 @@ class TrainedFleet:
     seed: int
     library_hash: str
     phase_visited: tuple[tuple[str, int], ...] = ()
+    repairs: tuple[LevelRecord, ...] = ()
+    certificate: dict = field(default_factory=dict)
+    check_seconds: float = 0.0
 
     @property
-    def total_seconds(self) -> float:
+    def curriculum_seconds(self) -> float:
+        """Wall time of the curriculum's levels (Tables 4 and 5 budgets, RULES 11), s."""
         return float(sum(r.seconds for r in self.levels))
 
     @property
+    def repair_seconds(self) -> float:
+        """Wall time of the certificate: its checks and its forced-start episodes, s."""
+        return float(sum(r.seconds for r in self.repairs)) + self.check_seconds
+
+    @property
+    def total_seconds(self) -> float:
+        return self.curriculum_seconds + self.repair_seconds
+
+    @property
     def episodes(self) -> int:
-        return int(sum(r.episodes for r in self.levels))
+        return int(sum(r.episodes for r in self.levels) + sum(r.episodes for r in self.repairs))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -162,16 +217,25 @@ def transfer(q: np.ndarray, source: np.ndarray, target: np.ndarray, factor: floa
     return int(keep.sum())
 
 
-def transfer_to_neighbours(q: np.ndarray, factor: float = TRANSFER_FACTOR, blocked: float = BLOCKED_VALUE) -> int:
+def transfer_to_neighbours(q: np.ndarray, factor: float = TRANSFER_FACTOR, blocked: float = BLOCKED_VALUE,
+                           keep: np.ndarray | None = None) -> int:
     """Stage 4's transfer: from each state with no robot around to the same state with each of the
-    15 neighbour patterns, 80 % of the values, ``blocked`` (-100) for actions onto a robot."""
+    15 neighbour patterns, 80 % of the values, ``blocked`` (-100) for actions onto a robot.
+
+    ``keep`` (bool, one per state) marks target states not to overwrite (RULES 10: the states
+    stage 4 has learned). Returns the states written."""
     q4 = q.reshape(-1, kernels.N_BITS, N_ACTIONS)
+    kept = None if keep is None else np.asarray(keep, dtype=bool).reshape(-1, kernels.N_BITS)
+    written = 0
     for bits in range(1, kernels.N_BITS):
-        q4[:, bits, :] = factor * q4[:, 0, :]
+        new = factor * q4[:, 0, :]
         for a in range(4):
             if bits >> a & 1:
-                q4[:, bits, a] = blocked
-    return q4.shape[0] * (kernels.N_BITS - 1)
+                new[:, a] = blocked
+        rows = slice(None) if kept is None else ~kept[:, bits]
+        q4[rows, bits, :] = new[rows]
+        written += q4.shape[0] if kept is None else int(rows.sum())
+    return written
 
 
 def distance_levels(library: Library, goal_nodes, n_levels: int = N_LEVELS) -> list[np.ndarray]:
@@ -197,7 +261,7 @@ def _pool(library: Library, goals: list[tuple[np.ndarray, int, int, int]], level
 
 
 class _Trainer:
-    """Runs levels and transfers on one table, one random stream and one visited set."""
+    """Runs levels, transfers and the certificate on one table, one random stream and one visited set."""
 
     def __init__(self, library: Library, config: TrainConfig, seed: int):
         self.library = library
@@ -205,14 +269,22 @@ class _Trainer:
         self.q = np.zeros((n_states(library), N_ACTIONS), dtype=np.float64)
         self.rng = np.array([seed], dtype=np.uint64)
         self.visited = np.zeros(self.q.shape[0], dtype=np.bool_)
+        self.fleet_visited = np.zeros(self.q.shape[0], dtype=np.bool_)
         self.arrays = _arrays(library)
+        if config.distance == "stacked":
+            self.arrays = (self.arrays[0], stacked_manhattan(library)) + self.arrays[2:]
         self.weights = config.rewards.as_array()
         self.levels: list[LevelRecord] = []
+        self.repairs: list[LevelRecord] = []
         self.transfers: list[tuple[str, int]] = []
         self.phase_visited: dict[str, np.ndarray] = {}
+        self.checks: list[dict] = []
+        self.not_arriving: dict[str, dict] = {}
+        self.check_seconds = 0.0
+        self._encounters: np.ndarray | None = None
 
     def run(self, stage, phase, level, goal, episodes, pool, eps_max, eps_min, terminal,
-            n_robots=1, n_books=0, max_steps=MAX_TRAIN_STEPS) -> None:
+            n_robots=1, n_books=0, max_steps=MAX_TRAIN_STEPS, repair=False) -> None:
         if pool is not None and pool.shape[0] == 0:
             episodes = 0
         returns = np.zeros(episodes, dtype=np.float64)
@@ -223,13 +295,18 @@ class _Trainer:
                 self.q, *self.arrays, self.weights,
                 pool if pool is not None else np.zeros((1, 4), dtype=np.int64), n_robots, n_books,
                 terminal, max_steps, eps_max, eps_min, self.config.alpha, self.config.gamma,
-                self.rng, seen, returns,
+                self.rng, seen, returns, self.config.learn,
             )
-        seconds = time.perf_counter() - t0
+        self._record(stage, phase, level, goal, episodes, time.perf_counter() - t0, seen, returns, repair)
+
+    def _record(self, stage, phase, level, goal, episodes, seconds, seen, returns, repair) -> None:
         self.visited |= seen
+        if stage == 4:
+            self.fleet_visited |= seen
         key = f"stage {stage} {phase}"
         self.phase_visited[key] = self.phase_visited.get(key, np.zeros_like(seen)) | seen
-        self.levels.append(LevelRecord(stage, phase, level, goal, episodes, seconds, int(seen.sum()), returns))
+        (self.repairs if repair else self.levels).append(
+            LevelRecord(stage, phase, level, goal, episodes, seconds, int(seen.sum()), returns))
 
     def phase(self, stage, phase, goal, goals, terminal) -> None:
         epochs = RECOGNITION_EPOCHS if phase == "recognition" else AUGMENTATION_EPOCHS
@@ -240,10 +317,117 @@ class _Trainer:
     def transfer(self, name: str, source: np.ndarray, target: np.ndarray) -> None:
         self.transfers.append((name, transfer(self.q, source, target)))
 
+    # -- the certificate (RULES 10) -------------------------------------------------------------
+    def encounter_rows(self) -> np.ndarray:
+        if self._encounters is None:
+            self._encounters = certificate.encounters(self.library, self.config.encounter_sample)
+        return self._encounters
+
+    def _single(self) -> certificate.SingleCheck:
+        t0 = time.perf_counter()
+        out = certificate.single_robot_check(self.library, self.q)
+        self.check_seconds += time.perf_counter() - t0
+        return out
+
+    def _pair(self) -> certificate.EncounterCheck:
+        t0 = time.perf_counter()
+        out = certificate.encounter_check(self.library, self.q, self.encounter_rows())
+        self.check_seconds += time.perf_counter() - t0
+        return out
+
+    def repair_single(self, stage: int, task_stages) -> certificate.SingleCheck:
+        """Forced starts from the single-robot states of ``task_stages`` that never arrive, until
+        none is left or `SINGLE_REPAIR_ROUNDS` rounds are spent; returns the last check."""
+        for rnd in range(SINGLE_REPAIR_ROUNDS + 1):
+            check = self._single()
+            failing = check.failing
+            failing = failing[np.isin(failing[:, 3], task_stages)]
+            self.checks.append({"after": f"stage {stage}", "round": rnd, "single": check.not_arriving()})
+            if failing.shape[0] == 0 or rnd == SINGLE_REPAIR_ROUNDS:
+                return check
+            for st in task_stages:
+                pool = failing[failing[:, 3] == st]
+                if pool.shape[0]:
+                    episodes = max(MIN_REPAIR_EPISODES, REPAIR_EPISODES_PER_STATE * pool.shape[0])
+                    self.run(stage, "repair", rnd + 1, f"{STAGE_NAMES[st]}: {pool.shape[0]} states", episodes, pool,
+                             *REPAIR_EPSILON, _TERMINAL[st], repair=True)
+        return check
+
+    def repair_encounters(self, failing: np.ndarray, rnd: int) -> None:
+        """Two-robot episodes from the failing encounters, learning the states with a robot around
+        (the certified single-robot part of the table stays as it is)."""
+        episodes = max(MIN_REPAIR_EPISODES, ENCOUNTER_EPISODES_PER_STATE * failing.shape[0])
+        returns = np.zeros(episodes, dtype=np.float64)
+        seen = np.zeros_like(self.visited)
+        t0 = time.perf_counter()
+        certificate.encounter_episodes(self.q, *self.arrays, self.weights, failing, MAX_TRAIN_STEPS,
+                                       FLEET_EPSILON, FLEET_EPSILON, self.config.alpha, self.config.gamma,
+                                       kernels.LEARN_NEIGHBOURS | (self.config.learn & kernels.BOOTSTRAP_RETURN),
+                                       self.rng, seen, returns)
+        self._record(4, "repair", rnd, f"encounters: {failing.shape[0]}", episodes, time.perf_counter() - t0,
+                     seen, returns, True)
+
+    def repair_pairs(self) -> int:
+        """Forced starts from the failing encounters: rounds on the failing subset, each set of
+        rounds followed by a check of every encounter, at most `ENCOUNTER_FULL_CHECKS` of those;
+        returns the failing count of the last full check."""
+        check = self._pair()
+        rnd = 0
+        for full in range(1, ENCOUNTER_FULL_CHECKS + 1):
+            self.checks.append({"after": "stage 4", "round": rnd, "encounters": check.not_arriving()})
+            if check.not_arriving() == 0 or full == ENCOUNTER_FULL_CHECKS:
+                break
+            subset = check.failing
+            for _ in range(ENCOUNTER_SUBSET_ROUNDS):
+                rnd += 1
+                self.repair_encounters(subset, rnd)
+                t0 = time.perf_counter()
+                sub = certificate.encounter_check(self.library, self.q, subset)
+                self.check_seconds += time.perf_counter() - t0
+                self.checks.append({"after": "stage 4", "round": rnd, "encounters_subset": sub.not_arriving(),
+                                    "subset": int(subset.shape[0])})
+                subset = sub.failing
+                if subset.shape[0] == 0:
+                    break
+            check = self._pair()
+        return check.not_arriving()
+
+    def certify(self, stage: int) -> None:
+        """The certificate after ``stage`` (module doc, RULES 10); records ``not_arriving``."""
+        task_stages = {1: (CARRY,), 2: (CARRY, TO_BAY), 3: (CARRY, TO_BAY, RETURN)}.get(stage, (CARRY, TO_BAY, RETURN))
+        t_check, n_rep = self.check_seconds, len(self.repairs)
+        before = self._single().not_arriving()
+        pairs_before = self._pair().not_arriving() if stage == 4 else None
+        after = self.repair_single(stage, task_stages).not_arriving()
+        pairs = None
+        if stage == 4:
+            # neighbour states stage 4 never learned take T8's copy of the repaired values
+            transfer_to_neighbours(self.q, keep=self.fleet_visited)
+            pairs = self.repair_pairs()
+        new = self.repairs[n_rep:]
+        self.not_arriving[str(stage)] = {
+            "before_repair": {**before, "encounters": pairs_before}, "after_repair": {**after, "encounters": pairs},
+            "repair_episodes": int(sum(r.episodes for r in new)),
+            "seconds": float(sum(r.seconds for r in new)) + self.check_seconds - t_check}
+
+    def certificate_record(self) -> dict:
+        if not self.not_arriving:
+            return {}
+        last = self.not_arriving[max(self.not_arriving)]["after_repair"]
+        return {"not_arriving": self.not_arriving, "not_arriving_final": dict(last),
+                "single_robot_states": int(certificate.single_robot_rows(self.library).shape[0]),
+                "encounters": int(self.encounter_rows().shape[0]) if self._encounters is not None else None,
+                "checks": self.checks}
+
     def result(self, method: str, seed: int) -> "TrainedFleet":
         counts = tuple((k, int(v.sum())) for k, v in self.phase_visited.items())
         return TrainedFleet(self.q, tuple(self.levels), tuple(self.transfers), self.visited, self.config,
-                            method, seed, self.library.content_hash, counts)
+                            method, seed, self.library.content_hash, counts, tuple(self.repairs),
+                            self.certificate_record(), self.check_seconds)
+
+
+_TERMINAL = {TO_BAY: kernels.PICKUP, CARRY: kernels.DELIVERY, RETURN: kernels.FINISH}
+"""The event that ends a single-robot episode of each task stage."""
 
 
 def _recognition_delivery(library: Library) -> dict[int, int]:
@@ -259,7 +443,8 @@ def _recognition_delivery(library: Library) -> dict[int, int]:
 
 def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed: int = 0,
                      stages: tuple[int, ...] = (1, 2, 3, 4)) -> TrainedFleet:
-    """Stages 1 to 4 of section 3.3 (module doc and RULES) on one shared table."""
+    """Stages 1 to 4 of section 3.3 (module doc and RULES) on one shared table, each followed by
+    the certificate and its forced-start training with ``config.certify`` (RULES 10)."""
     if seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed}")
     tr = _Trainer(library, config, seed)
@@ -281,6 +466,8 @@ def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed
         n_, d_, p_ = np.meshgrid(nodes, np.arange(nd), others, indexing="ij")
         tr.transfer("T: central bay -> other bays (carrying)",
                     states(lib, n_, pc, d_, CARRY), states(lib, n_, p_, d_, CARRY))
+        if config.certify:
+            tr.certify(1)
     d_fix = 0
     if 2 in stages:
         tr.phase(2, "recognition", "central bay", [(lib.bay_nodes[pc], pc, d_fix, TO_BAY)], kernels.PICKUP)
@@ -293,6 +480,8 @@ def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed
         n_, p_, d_ = np.meshgrid(nodes, np.arange(nb), np.arange(nd), indexing="ij")
         tr.transfer("T: delivery point 0 -> all (pick-up)",
                     states(lib, n_, p_, d_fix, TO_BAY), states(lib, n_, p_, d_, TO_BAY))
+        if config.certify:
+            tr.certify(2)
     if 3 in stages:
         tr.transfer("T: pick-up at the central bay -> return",
                     states(lib, nodes, pc, d_fix, TO_BAY), states(lib, nodes, pc, d_fix, RETURN))
@@ -300,12 +489,16 @@ def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed
         n_, p_, d_ = np.meshgrid(nodes, np.arange(nb), np.arange(nd), indexing="ij")
         tr.transfer("T: return -> all bays and delivery points",
                     states(lib, n_, pc, d_fix, RETURN), states(lib, n_, p_, d_, RETURN))
+        if config.certify:
+            tr.certify(3)
     if 4 in stages:
         tr.transfers.append(("T: no robot around -> every neighbour pattern, -100 onto robots",
                              transfer_to_neighbours(tr.q)))
         for k, (robots, books, epochs) in enumerate(config.fleet_levels):
-            tr.run(4, "fleet", k + 1, f"{robots} robots, {books} books", config.episodes(epochs), None,
-                   FLEET_EPSILON, FLEET_EPSILON, kernels.FINISH, robots, books, MAX_FLEET_STEPS)
+            tr.run(4, "fleet", k + 1, f"{robots} robots, {books} books", config.episodes(epochs * config.fleet_scale),
+                   None, FLEET_EPSILON, FLEET_EPSILON, kernels.FINISH, robots, books, MAX_FLEET_STEPS)
+        if config.certify:
+            tr.certify(4)
     return tr.result("ql_cl_tl", seed)
 
 
@@ -325,6 +518,11 @@ def warm_up(library: Library) -> float:
     tr = _Trainer(library, TrainConfig(), 0)
     tr.run(0, "warm-up", 1, "", 1, np.zeros((1, 4), dtype=np.int64), 1.0, 0.1, kernels.FINISH, max_steps=2)
     tr.run(0, "warm-up", 1, "", 1, None, 0.2, 0.2, kernels.FINISH, 2, 1, 2)
+    rows = certificate.encounters(library, sample=1)
+    certificate.single_robot_check(library, tr.q, certificate.single_robot_rows(library)[:1])
+    certificate.encounter_check(library, tr.q, rows)
+    certificate.encounter_episodes(tr.q, *tr.arrays, tr.weights, rows, 2, 0.2, 0.2, 0.2, 0.9, kernels.LEARN_NEIGHBOURS,
+                                   tr.rng, tr.visited, np.zeros(1))
     return time.perf_counter() - t0
 
 
