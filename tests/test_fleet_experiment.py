@@ -115,7 +115,9 @@ def tiny_run(tmp_path_factory):
 
 def test_seeds_give_per_seed_and_aggregate_records(tiny_run):
     out, done = tiny_run
-    records = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["meta"]["study"] == "library_multiagent" and summary["meta"]["seeds"] == [0, 1]
+    records = summary["records"]
     per = [r for r in records if "seed" in r]
     agg = [r for r in records if "seeds" in r]
     methods = {r["method"] for r in per}
@@ -154,14 +156,14 @@ def test_training_json_has_the_certificate_per_seed(tiny_run):
 
 def test_resume_recomputes_nothing(tiny_run, tmp_path):
     out, done = tiny_run
-    before = json.loads((out / "summary.json").read_text())
+    before = json.loads((out / "summary.json").read_text())["records"]
     again = subprocess.run([sys.executable, "-m", "experiments.library_multiagent", "--library",
                             str(out.parent / "small.txt"), "--robots", "1", "2", "--runs", "3", "--seeds", "0", "1",
                             "--episode-scale", "0.3", "--jobs", "1", "--resume", "--out", str(out)], cwd=REPO,
                            capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert again.returncode == 0, again.stderr[-2000:]
     assert "to compute" in again.stderr and ", 0 to compute" in again.stderr
-    after = json.loads((out / "summary.json").read_text())
+    after = json.loads((out / "summary.json").read_text())["records"]
     strip = lambda recs: [{k: v for k, v in r.items() if k != "seconds"} for r in recs]  # noqa: E731
     assert json.dumps(strip(after)) == json.dumps(strip(before))
 
@@ -227,3 +229,21 @@ def test_ctrl_c_keeps_the_finished_jobs(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["complete"] is False and not [p for p in out.rglob("*") if ".tmp" in p.name]
     assert not (out / "summary.json").exists()
+
+
+def test_report_lays_the_fleet_out_as_table_8(tiny_run):
+    from qlmujoco.studies import report
+
+    out, _ = tiny_run
+    summary = json.loads((out / "summary.json").read_text())
+    text = report.fleet_table(summary)
+    assert "no published values" in text and "**pub. success %**" in text  # the small library is not Table 8's
+    summary["meta"]["library"] = "library_2floor"
+    rows = [line for line in report.fleet_table(summary).splitlines() if line.startswith("| 1 | ql_cl_tl")]
+    agg = next(r for r in summary["records"] if "seeds" in r and r["method"] == "ql_cl_tl" and r["robots"] == 1)
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert cells[2] == f"{100 * agg['success_rate_mean']:.0f} ({100 * agg['success_rate_min']:.0f}-"\
+                       f"{100 * agg['success_rate_max']:.0f})"
+    assert cells[3] == "100" and cells[7] == "236.08" and cells[9] == "236.08"  # Table 8, one robot
+    assert cells[4] == ("reached" if agg["success_rate_mean"] == 1 else f"**-{100 - 100 * agg['success_rate_mean']:.0f} points**")
+    assert "## Table 8" in report.build_report(out.parent)

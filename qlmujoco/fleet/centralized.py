@@ -1043,15 +1043,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--max-nodes", type=int, default=50, help="CBS expansions per event (reproducible)")
     parser.add_argument("--budget-s", type=float, default=None, help="CBS wall-time budget per event, s")
+    parser.add_argument("--follow", choices=FOLLOW_RULES, default="index",
+                        help="robots follow only a lower index, as the learned executor's (default), or any")
     args = parser.parse_args(argv)
-    library = load_library(args.library)
+    try:
+        library = load_library(args.library)
+    except ValueError as exc:  # MapError: missing, a folder, unreadable, malformed, over the memory budget
+        parser.error(f"--library: {exc}")
     print(f"{'robots':>6} {'method':>11} {'success':>8} {'steps/robot':>11} {'total':>7} {'bound':>7} "
           f"{'fallbacks':>9} {'s/run':>6}")
     for n in args.robots:
         task_list = evaluation_tasks(library, n, args.runs, args.books, args.seed)
         bound = np.mean([lower_bound(library, t) for t in task_list])
         for method in args.methods:
-            out = [run_centralized_detailed(library, t, n, method, budget_s=args.budget_s, max_nodes=args.max_nodes)
+            out = [run_centralized_detailed(library, t, n, method, budget_s=args.budget_s, max_nodes=args.max_nodes,
+                                            follow=args.follow)
                    for t in task_list]
             ok = [o.run for o in out if o.run.success]
             calls = sum(o.stats.cbs_calls for o in out)

@@ -6,27 +6,25 @@ deterministic (greedy policy, no exploration), both on the rules of `kernels`:
 
 * **Single robot** (`single_robot_check`): from every state a robot can be in with nobody
   around, ``(node, p, d, stage)`` for every node, bay ``p``, delivery point ``d`` and task stage
-  (TO_BAY, CARRY, RETURN; the goal node itself left out: 3 x 7,950 - 285 = 23,565 states in the
-  library), the greedy rollout of the table with the neighbour bits at 0 must reach the stage's
-  goal (its bay, its delivery point, any bay). A robot of the fleet can be pushed anywhere by
-  giving way, so every node counts, not only the nodes a lone robot passes. The rollout of a
-  deterministic policy on one stage visits at most ``n_nodes`` distinct nodes, so one that has
-  not arrived after ``n_nodes`` moves never does (it waits forever or cycles): the check is
-  exact, not a step cap. With no state left, a lone robot serves any book stream (each leg
-  starts from a certified state and ends at the next leg's start): Table 8's one-robot row is
-  100 % whatever the streams.
+  (TO_BAY, CARRY, RETURN; the goal node itself left out: 23,325 states in the library), the
+  greedy rollout of the table with the neighbour bits at 0 must reach the stage's goal (its bay,
+  its delivery point, any bay). A robot of the fleet can be pushed anywhere by giving way, so
+  every node counts, not only the nodes a lone robot passes. The rollout of a deterministic
+  policy on one stage visits at most ``n_nodes`` distinct nodes, so one that has not arrived
+  after ``n_nodes`` moves never does (it waits forever or cycles): the check is exact, not a
+  step cap. With no state left, every leg of a lone robot's book stream ends (each starts from
+  a certified state), so it fails only if its legs together pass the step cap.
 * **Two-robot encounters** (`encounter_check`): two robots meeting head-on across every move of
-  the library. For each edge ``u -> v`` of the graph (channel rides included), each task ``A``
-  for which ``v`` is one move nearer its goal than ``u`` and each task ``B`` for which ``u`` is
-  nearer than ``v``: robot A on ``u`` with task A, robot B on ``v`` with task B, in both index
-  orders (the lower index decides first, `rules` RULES 3). Tasks (`ENCOUNTER_TASKS`): TO_BAY to
-  each bay, CARRY to each delivery point, RETURN; the index a task does not fix (a TO_BAY
-  robot's delivery point, a CARRY or RETURN robot's bay, a RETURN robot's delivery point) cycles
-  through its values with the encounter's number, so every value occurs and the set is the same
-  on every machine. The queue is empty: each robot finishes its book, if any, and returns. An
-  encounter passes when both robots are back at a bay within `ENCOUNTER_CAP` steps without a
-  collision (the fleet executor's rules, `kernels.fleet_episode`). The library has 23,616 such
-  encounters.
+  the library. For each edge ``{u, v}`` of the graph (channel rides included), the robot on
+  ``u`` takes every task for which ``v`` is nearer its goal than ``u`` (TO_BAY to a bay, CARRY
+  to a delivery point, RETURN to the nearest bay) with every value of the index the task leaves
+  free (a TO_BAY robot's delivery point, a CARRY robot's bay, both for RETURN), the robot on
+  ``v`` every task for which ``u`` is nearer, and each pair comes in both index orders (the lower
+  index decides first, `rules` RULES 3): 1,730,600 encounters in the library (`encounters`).
+  Each robot's leg ends at its goal, where it leaves the floor. An encounter passes when both
+  legs end without a collision, by the rules of `kernels` (`kernels.step_robot`,
+  `kernels.apply_event`); the two robots' greedy dynamics are deterministic in their two nodes,
+  so a repeated pair of nodes is a cycle that never ends, and the check is exact too.
 
 `train.train_curriculum` runs both checks after every stage and trains from the failing states
 (forced starts) until none is left or the budget runs out (`train` RULES 10).
@@ -40,12 +38,9 @@ import numba
 import numpy as np
 
 from . import kernels
-from .layout import N_ACTIONS, WAIT, Library
+from .layout import Library
 from .tasks import BAY_NODE, CARRY, N_TASK_STAGES, RETURN, STAGE_NAMES, TO_BAY, node_kinds
 
-ENCOUNTER_CAP = 200
-"""Steps within which both robots of an encounter must be back at a bay (`rules.MAX_TRAIN_STEPS`;
-a lone robot needs at most 57 steps for any book from anywhere in the library)."""
 NO_ARRIVAL = -1
 
 

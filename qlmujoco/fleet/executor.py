@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
+from . import checks, kernels
 from .layout import Library
 from .rules import MAX_FLEET_STEPS, Rewards
 from .tasks import Books, Task, node_kinds
@@ -92,7 +92,11 @@ def run_from_positions(library: Library, books: Books, positions: np.ndarray, *,
     """
     if follow not in ("index", "any"):
         raise ValueError(f"follow must be 'index' or 'any', got {follow!r}")
-    books.check(library)
+    checks.library(library)
+    checks.books(books, library)
+    max_steps = checks.max_steps(max_steps)
+    if not np.issubdtype(np.asarray(positions).dtype, np.integer):
+        raise ValueError(f"positions must be integer node ids, got dtype {np.asarray(positions).dtype}")
     positions = np.ascontiguousarray(positions, dtype=np.int64)
     if positions.ndim != 2 or positions.shape[0] < 1 or positions.shape[1] < 1:
         raise ValueError(f"positions must be (T + 1, n_robots), got shape {positions.shape}")
@@ -124,8 +128,18 @@ def run_from_positions(library: Library, books: Books, positions: np.ndarray, *,
 def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards = Rewards(),
                max_steps: int = MAX_FLEET_STEPS, handover: str = "ours") -> FleetRun:
     """Execute ``task`` with every robot following the greedy policy of the shared table ``q``,
-    books handed out by the queue rule with ``handover`` (`tasks.HANDOVER_RULES`)."""
-    task.books.check(library)
+    books handed out by the queue rule with ``handover`` (`tasks.HANDOVER_RULES`).
+
+    Raises:
+        ValueError: naming the parameter, for a table of the wrong shape or type or with
+            non-finite values where the robots read it, a start node or book off the library, or a
+            step cap below 1.
+    """
+    checks.library(library)
+    q = checks.q_table(q, library)
+    checks.task(task, library)
+    checks.rewards(rewards)
+    max_steps = checks.max_steps(max_steps)
     n = task.n_robots
     next_node, manhattan, bay_nodes, dp_nodes, kind = _arrays(library, handover)
     pos = task.starts.copy()
@@ -140,6 +154,7 @@ def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards 
         kernels.FINISH, max_steps, 0.0, 0.0, 0.0, kernels.LEARN_NONE, True,
         np.zeros(1, dtype=np.uint64), visited, trace, np.zeros(n, dtype=np.int64), np.zeros(n),
     )
+    checks.finite_rows(q, visited)
     failure = ""
     if status == kernels.COLLISION:
         failure = f"collision: robot {culprit} tried to move onto another robot at step {t}"

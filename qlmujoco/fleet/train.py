@@ -36,6 +36,30 @@ RULES (what the text leaves open, chosen here):
 6. Plain Q-learning (Table 6): the same state space, alpha, gamma and step rules; each episode
    starts from a uniform (node, bay, delivery point, stage) and runs until the robot is back
    at a bay (one book), at most 500 steps; epsilon by eq. 3.6 from 1.0 to 0.1 over the whole budget.
+7. - 9. (`rules` RULES 7 to 9.)
+10. The convergence certificate (`certificate`; ``TrainConfig.certify``, a departure: training
+    beyond Tables 4 and 5, its time in ``training.json``). After stages 1, 2 and 3: the greedy
+    rollout from every single-robot state of the task stages trained so far (carrying after 1,
+    also to-bay after 2, also returning after 3); each state that never arrives is a forced
+    start of `REPAIR_EPISODES_PER_STATE` single-robot episodes (at least `MIN_REPAIR_EPISODES`
+    a round, epsilon by eq. 3.6 from 0.5 to 0.1, ending on the stage's event), in rounds until
+    none is left or `SINGLE_REPAIR_ROUNDS` rounds are spent. After stage 4 the same for all
+    three task stages; then T8 again for the neighbour states stage 4 never visited (they copy
+    the repaired values, as T8 copied the unrepaired ones); then every two-robot head-on
+    encounter (`certificate.encounters`): each that fails is a forced start of
+    `ENCOUNTER_EPISODES_PER_STATE` two-robot episodes (epsilon 0.2, stage 4's; each robot
+    finishes its book and returns; only states with a robot around learn, so the certified
+    single-robot part stays as it is), `ENCOUNTER_SUBSET_ROUNDS` rounds on the failing ones
+    between checks of all of them, at most `ENCOUNTER_FULL_CHECKS` such checks. The counts
+    before and after each stage's repair go to ``TrainedFleet.certificate`` (``not_arriving``
+    per stage, ``not_arriving_final``).
+11. Stage 4 runs Table 5's levels with `FLEET_SCALE` (10) times its epochs: 50,000, 30,000 and
+    20,000 episodes (a departure, ``TrainConfig.fleet_scale``; 1 is Table 5's budget). With
+    Table 5's budget and the certificate, stage 4 leaves more encounters to repair (README).
+12. A delivery in a stage-4 episode bootstraps from the robot's next state, that of its next
+    book (TO_BAY), as the queue rule has it; the authors' ``multi_agent.step_agents`` learns
+    from the returning state (their ``env.step`` returns flag 2) before it swaps in the next
+    book (``TrainConfig.delivery_bootstrap = "return"``).
 
 All random numbers come from one splitmix64 stream seeded by ``seed``: the same seed gives a
 bit-identical table.
@@ -52,7 +76,7 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from ..files import atomic_output
-from . import certificate, kernels
+from . import certificate, checks, kernels
 from .executor import _arrays
 from .layout import N_ACTIONS, Library
 from .rules import MAX_FLEET_STEPS, MAX_TRAIN_STEPS, Rewards, n_states, stacked_manhattan
@@ -445,8 +469,9 @@ def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed
                      stages: tuple[int, ...] = (1, 2, 3, 4)) -> TrainedFleet:
     """Stages 1 to 4 of section 3.3 (module doc and RULES) on one shared table, each followed by
     the certificate and its forced-start training with ``config.certify`` (RULES 10)."""
-    if seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    _check_training(library, config, seed, fleet_levels=4 in stages)
+    if not set(stages) <= {1, 2, 3, 4}:
+        raise ValueError(f"stages must be drawn from 1, 2, 3, 4, got {tuple(stages)}")
     tr = _Trainer(library, config, seed)
     lib, nodes = library, np.arange(library.n_nodes)
     pc = library.central_bay
@@ -504,12 +529,32 @@ def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed
 
 def train_plain(library: Library, episodes: int, config: TrainConfig = TrainConfig(), seed: int = 0) -> TrainedFleet:
     """Plain Q-learning on the same state space (RULES 6), Table 6's baseline."""
+    _check_training(library, config, seed)
+    checks.integer(episodes, "episodes", low=1)
     tr = _Trainer(library, config, seed)
     n_, p_, d_, a_ = np.meshgrid(np.arange(library.n_nodes), np.arange(len(library.bays)),
                                  np.arange(len(library.delivery)), np.arange(3), indexing="ij")
     pool = np.stack([x.reshape(-1) for x in (n_, p_, d_, a_)], axis=1).astype(np.int64)
     tr.run(0, "plain", 1, "whole task", episodes, pool, 1.0, EPSILON_MIN, kernels.FINISH, max_steps=MAX_FLEET_STEPS)
     return tr.result(f"ql_plain_{episodes}", seed)
+
+
+def _check_training(library: Library, config: TrainConfig, seed: int, fleet_levels: bool = False) -> None:
+    """The inputs the training kernels take, checked before any is called (`checks`); the fleet
+    levels of ``config`` too when they will run."""
+    checks.library(library)
+    checks.seed(seed)
+    if not isinstance(config, TrainConfig):
+        raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
+    checks.rewards(config.rewards, "config.rewards")
+    for k, level in enumerate(config.fleet_levels if fleet_levels else ()):
+        where = f"config.fleet_levels[{k}]"
+        if len(level) != 3:
+            raise ValueError(f"{where} must be (robots, books, epochs), got {level!r}")
+        # distinct start nodes are drawn for the robots: more robots than cells would never end
+        checks.integer(level[0], f"{where} robots", low=1, high=library.n_nodes)
+        checks.integer(level[1], f"{where} books", low=1)
+        checks.integer(level[2], f"{where} epochs", low=0)
 
 
 def warm_up(library: Library) -> float:

@@ -40,13 +40,13 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from qlmujoco.cli import OutputError, RunFiles, interruptible, say
+from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse, say
 from qlmujoco.files import atomic_output, write_text
 from qlmujoco.fleet import centralized, executor, tasks, train
 from qlmujoco.fleet.layout import load_library, parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
 from qlmujoco.grid import MapError
-from qlmujoco.store import BACKENDS, BackendError, backend_session, compute
+from qlmujoco.store import BACKENDS, BackendError, backend_session, compute, keep_only
 
 FLEET_SIZES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 16)
 PUBLISHED_SIZES = tuple(range(1, 10))
@@ -279,6 +279,11 @@ def _bound_job(library, task: dict) -> dict:
             "totals": [float(centralized.lower_bound(library, t)) for t in ts]}
 
 
+def _in_order(result: train.TrainedFleet) -> list:
+    """Levels and certificate rounds in the order they ran: each stage's repairs follow its levels."""
+    return sorted(result.levels + result.repairs, key=lambda r: (r.stage, r.phase == "repair"))
+
+
 def _rounded(a: np.ndarray) -> list[float]:
     """Training returns to 5 significant digits (the store holds them as JSON)."""
     return [float(f"{x:.5g}") for x in np.asarray(a, dtype=float)]
@@ -292,7 +297,7 @@ def training_record(result: train.TrainedFleet, wall_s: float) -> dict:
         "method": result.method, "seed": result.seed, "episodes": result.episodes,
         "levels": [r.summary() for r in result.levels], "repairs": [r.summary() for r in result.repairs],
         "returns": {f"{k:03d}_stage{r.stage}_{r.phase}_{r.level}": _rounded(r.returns)
-                    for k, r in enumerate(result.levels + result.repairs)} if result.method == "ql_cl_tl" else {},
+                    for k, r in enumerate(_in_order(result))} if result.method == "ql_cl_tl" else {},
         "transfers": [{"name": n, "states": k} for n, k in result.transfers],
         "phase_states_visited": dict(result.phase_visited), "states_visited": int(result.visited.sum()),
         "stages_1_3_seconds": stages_1_3, "stage_4_seconds": result.curriculum_seconds - stages_1_3,
@@ -591,8 +596,10 @@ def table_6(training: dict, records: list[dict], seed: int) -> str:
 def table_plain_curve(training: dict, records: list[dict]) -> str:
     """Plain Q-learning: one-robot success against the episode budget, per seed."""
     lines = [f"{'episodes':>9} " + " ".join(f"{'seed ' + str(s):>14}" for s in sorted(training)) + "   published"]
+    first = min(training)
     for b in PLAIN_CURVE:
         m = f"ql_plain_{b}"
+        b = training[first].get(m, {}).get("episodes", b)  # the budget as run (--episode-scale)
         cells = []
         for s in sorted(training):
             rec = next((r for r in records if r.get("seed") == s and r["method"] == m and r["robots"] == 1), None)
@@ -647,7 +654,8 @@ SUMMARY_FIELDS = ["method", "robots", "seed", "runs", "success_rate", "successfu
                   "efficiency_normalized", "makespan", "total_steps_common", "common_runs", "seconds"]
 
 
-def write_summary(out: FilePath, records: list[dict], files: RunFiles) -> None:
+def write_summary(out: FilePath, records: list[dict], meta: dict, files: RunFiles) -> None:
+    """``summary.csv`` (6 significant digits) and ``summary.json``: ``{"meta": ..., "records": [...]}``."""
     buf = io.StringIO()
     fields = SUMMARY_FIELDS + [f"{f}_{s}" for f in AGGREGATED for s in ("mean", "min", "max")]
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
@@ -655,7 +663,8 @@ def write_summary(out: FilePath, records: list[dict], files: RunFiles) -> None:
     for r in records:
         w.writerow({k: (f"{r[k]:.6g}" if isinstance(r.get(k), float) else r.get(k, "")) for k in fields})
     files.add(write_text(out / "summary.csv", buf.getvalue()))
-    files.add(write_text(out / "summary.json", json.dumps(records, indent=1, allow_nan=True) + "\n"))
+    files.add(write_text(out / "summary.json", json.dumps({"meta": meta, "records": records}, indent=1,
+                                                          allow_nan=True) + "\n"))
 
 
 def write_training(out: FilePath, training: dict, meta: dict, files: RunFiles) -> None:
@@ -710,6 +719,8 @@ def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: Ru
         colour, label = f"C{i}", DISPLAY[method]
         if method != "lower_bound":
             axes[0].plot(xs, [100 * get(r, "success_rate") for r in rows], "o-", color=colour, label=label, ms=4)
+        if method.startswith("ql_plain"):
+            continue  # at the step cap nearly always (left panel): it would flatten the other two
         axes[1].plot(xs, [get(r, "steps_per_robot_all_runs") for r in rows], "o-", color=colour, label=label, ms=4)
         ok = [get(r, "steps_per_robot") for r in rows]
         if method != "lower_bound" and np.isfinite(ok).any():
@@ -729,9 +740,9 @@ def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: Ru
     axes[0].set(xlabel="robots", ylabel="streams finished (%)", title=f"success, 10 books per stream ({what})")
     axes[1].set(xlabel="robots", ylabel="steps per robot",
                 title=f"steps per robot: o all runs (unfinished robots at the {MAX_FLEET_STEPS}-step cap),\n"
-                      f"x successful runs (where at least {MIN_SUCCESSFUL_RUNS} succeeded)")
+                      f"x successful runs (where at least {MIN_SUCCESSFUL_RUNS} succeeded); plain QL left out")
     axes[2].set(xlabel="robots", ylabel="E_i / max over 1-9 robots",
-                title="efficiency, eq. 3.7: success x speed-up / total steps")
+                title="efficiency, eq. 3.7: success x speed-up / total steps\n(each method against its own one-robot steps)")
     for ax in axes:
         ax.legend(fontsize=6.5)
         ax.grid(alpha=0.3)
@@ -744,7 +755,7 @@ STAGE_LABELS = {1: "stage 1: delivery", 2: "stage 2: pick-up", 3: "stage 3: retu
 def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
     """Figure 18 (time per curriculum level) and the training return of every episode, one seed."""
     plt = _pyplot()
-    levels = tr["levels"] + tr["repairs"]
+    levels = sorted(tr["levels"] + tr["repairs"], key=lambda r: (r["stage"], r["phase"] == "repair"))  # as they ran
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.6))
     colours = {s: f"C{s - 1}" for s in STAGE_LABELS}
     for k, lv in enumerate(levels):
@@ -783,12 +794,13 @@ def figure_plain(out: FilePath, training: dict, records: list[dict], files: RunF
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for s in sorted(training):
-        ys = []
+        xs, ys = [], []
         for b in PLAIN_CURVE:
             rec = next((r for r in records if r.get("seed") == s and r["method"] == f"ql_plain_{b}" and r["robots"] == 1),
                        None)
+            xs.append(training[s].get(f"ql_plain_{b}", {}).get("episodes", np.nan))
             ys.append(100 * rec["success_rate"] if rec else np.nan)
-        ax.plot(PLAIN_CURVE, ys, "o-", ms=4, label=f"plain Q-learning, seed {s}")
+        ax.plot(xs, ys, "o-", ms=4, label=f"plain Q-learning, seed {s}")
     ax.plot([13_950, 27_900], [85, 93], "ks", label="published (Table 6)")
     ax.set(xlabel="training episodes", ylabel="one-robot streams finished (%)",
            title="plain Q-learning: Table 6's budgets do not reproduce its success here")
@@ -876,8 +888,7 @@ def main(argv=None) -> dict:
             keep = [STORE] + [f"tables/seed_{s:02d}.npz" for s in args.seeds] if args.resume else []
             files = RunFiles.start(args.out, keep=keep)
         except (BackendError, OutputError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            raise SystemExit(2) from None
+            refuse(str(exc))
 
         def kept() -> str:
             return f"{files.describe()}; the same command with --resume goes on from {args.out / STORE}"
@@ -897,18 +908,22 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
     keys = [_key(t, library) for t in job_tasks]
     results = compute(keys, job_tasks, _job, args.out / STORE, resume=args.resume, required=("kind",),
                       backend=args.backend, jobs=args.jobs, address=args.address, progress=_Bar(), what="jobs")
+    keep_only(args.out / STORE, keys)  # the store now holds this run's records and no others
     files.add(args.out / STORE)
     for s in args.seeds:
         if (args.out / "tables" / f"seed_{s:02d}.npz").exists():
             files.add(args.out / "tables" / f"seed_{s:02d}.npz")
     records, training = build_records(args, results)
     evaluation_s = time.perf_counter() - t_start
-    meta = {"library": library.name, "seeds": args.seeds, "runs": args.runs, "books": args.books, "robots": args.robots,
+    meta = {"study": "library_multiagent", "library": library.name, "seeds": args.seeds, "runs": args.runs,
+            "books": args.books, "robots": args.robots,
             "handover": args.handover, "centralized_follow": args.centralized_follow,
             "config": train_config(args).to_dict(), "compile_seconds": compile_s,
             "jobs": args.jobs, "backend": args.backend, "resumed": args.resume, "load_at_start": load_start,
-            "n_states": n_states(library)}
-    write_summary(args.out, records, files)
+            "n_states": n_states(library), "run_time_s": time.perf_counter() - t_start,
+            "certificate": {str(sd): training[sd]["ql_cl_tl"].get("not_arriving_final") for sd in args.seeds},
+            "training_seconds": {str(sd): training[sd]["ql_cl_tl"]["total_seconds"] for sd in args.seeds}}
+    write_summary(args.out, records, meta, files)
     write_training(args.out, training, meta, files)
     figure_steps(args.out, records, args.seeds, files)
     figure_training(args.out, training[args.seeds[0]]["ql_cl_tl"], files)
