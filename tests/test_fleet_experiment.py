@@ -80,6 +80,10 @@ def test_efficiency_normalisation_does_not_depend_on_the_sizes_run():
     assert by(full) == {n: by(more)[n] for n in range(1, 10)}  # 12 and 16 robots do not move the scale
     assert max(by(full).values()) == pytest.approx(1.0)
     assert all(math.isnan(v) for v in by(few).values())  # not 1.00 at 3 robots: no number without 1..9
+    gap = synthetic(range(1, 10))
+    gap[6]["steps_per_robot"] = gap[6]["total_steps"] = float("nan")  # 7 robots: too few successful runs
+    lm.add_efficiency(gap)
+    assert all(math.isnan(r["efficiency_normalized"]) for r in gap)  # no maximum over the other eight
     # eq. 3.7 by hand for one row: S R / N with R = steps alone / steps with i robots
     r2 = next(r for r in full if r["robots"] == 2)
     assert r2["efficiency"] == pytest.approx(0.98 * (240.0 / (240 / 2 ** 0.8)) / r2["total_steps"])

@@ -343,3 +343,36 @@ def encounter_check(library: Library, q: np.ndarray, rows: np.ndarray | None = N
     steps = encounter_outcomes(_greedy(library, q), library.next_node, library.bay_nodes, library.delivery_nodes,
                                _kind(library), rows)
     return EncounterCheck(rows, steps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m qlmujoco.fleet.certificate TABLE.npz ...``: the certificate of saved tables."""
+    import argparse
+
+    from .layout import load_library
+    from .train import load_fleet_q
+
+    parser = argparse.ArgumentParser(prog="python -m qlmujoco.fleet.certificate",
+                                     description="Count the states and encounters a saved fleet table never finishes.")
+    parser.add_argument("tables", nargs="+", help="tables saved by the study (tables/seed_NN.npz)")
+    parser.add_argument("--library", default="library_2floor", help="library file or shipped name")
+    args = parser.parse_args(argv)
+    library = load_library(args.library)
+    rows = encounters(library)
+    print(f"{'table':40s} {'to bay':>7} {'carry':>7} {'return':>7} {'of':>7} {'encounters':>10} {'of':>10}")
+    for path in args.tables:
+        try:
+            q, _ = load_fleet_q(path, library)
+        except ValueError as exc:
+            from ..cli import refuse
+
+            refuse(str(exc))
+        single = single_robot_check(library, q).not_arriving()
+        pairs = encounter_check(library, q, rows).not_arriving()
+        print(f"{path:40s} {single['to_bay']:7d} {single['carry']:7d} {single['return']:7d}"
+              f" {len(single_robot_rows(library)):7,d} {pairs:10,d} {len(rows):10,d}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

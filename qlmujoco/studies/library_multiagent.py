@@ -162,6 +162,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--cbs-nodes", type=_count("--cbs-nodes"), default=50,
                     help="CBS budget per assignment event, high-level expansions (default 50; reproducible, unlike a time budget)")
     ap.add_argument("--no-centralized", action="store_true", help="skip the prioritized and CBS planners")
+    ap.add_argument("--no-plain", action="store_true", help="skip plain Q-learning (Table 6's baseline and its curve)")
     ap.add_argument("--library", default="library_2floor", help="library map file or shipped name")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "library_multiagent", help="output folder")
     ap.add_argument("--jobs", type=_count("--jobs"), default=None, help="worker processes (default: every core)")
@@ -324,7 +325,7 @@ def job_list(args) -> list[dict]:
         out.append({**base, "kind": "learned", "method": "ql_cl_tl", "seed": s, "config": config,
                     "robots": args.robots, "runs": args.runs,
                     "table_path": str(args.out / "tables" / f"seed_{s:02d}.npz")})
-    for s in args.seeds:
+    for s in args.seeds if not args.no_plain else ():
         for budget in PLAIN_CURVE:
             robots = args.robots if f"ql_plain_{budget}" in LEARNED else [n for n in args.robots if n == 1]
             out.append({**base, "kind": "learned", "method": f"ql_plain_{budget}", "seed": s, "budget": budget,
@@ -461,8 +462,9 @@ def efficiency(success_rate: float, steps_one: float, steps: float, total: float
 def add_efficiency(records: list[dict]) -> None:
     """``efficiency`` (eq. 3.7, each method against its own one-robot row of the same seed) and
     ``efficiency_normalized``: divided by the method's maximum over fleet sizes 1 to 9, as Figure 19
-    and the published column are; NaN unless all of 1 to 9 were run, so that the number never
-    depends on which fleet sizes a run included."""
+    and the published column are; NaN unless all of 1 to 9 were run and have an efficiency (at
+    least `MIN_SUCCESSFUL_RUNS` successful runs each), so that the number never depends on which
+    fleet sizes a run included or on a maximum over a few of them."""
     groups: dict[tuple, list[dict]] = {}
     for r in records:
         groups.setdefault((r["method"], r.get("seed")), []).append(r)
@@ -471,7 +473,7 @@ def add_efficiency(records: list[dict]) -> None:
         for r in rows:
             r["efficiency"] = efficiency(r["success_rate"], one, r["steps_per_robot"], r["total_steps"])
         ref = [r["efficiency"] for r in rows if r["robots"] in PUBLISHED_SIZES]
-        complete = {r["robots"] for r in rows} >= set(PUBLISHED_SIZES) and np.isfinite(ref).any()
+        complete = {r["robots"] for r in rows} >= set(PUBLISHED_SIZES) and bool(np.isfinite(ref).all())
         best = float(np.nanmax(ref)) if complete else float("nan")
         for r in rows:
             r["efficiency_normalized"] = r["efficiency"] / best if complete and best > 0 else float("nan")
@@ -581,6 +583,8 @@ def table_6(training: dict, records: list[dict], seed: int) -> str:
     episodes_of = {"ql_cl_tl": sum(lv["episodes"] for lv in ours["levels"] if lv["stage"] in (1, 2, 3)),
                    **{m: v["episodes"] for m, v in tr.items() if m != "ql_cl_tl"}}
     for m, (_, hours, success) in TABLE_6.items():
+        if m not in times:
+            continue
         lines.append(f"{m:16s} {episodes_of[m]:9,d} {times[m]:9.2f} {hours:13.2f}"
                      f" {hours * 3600 / max(times[m], 1e-9):9.0f}x {_pct(one.get(m, float('nan')), 15)} {success:8.1f}%")
     s4_eps = sum(lv["episodes"] for lv in ours["levels"] if lv["stage"] == 4)
@@ -927,7 +931,8 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
     write_training(args.out, training, meta, files)
     figure_steps(args.out, records, args.seeds, files)
     figure_training(args.out, training[args.seeds[0]]["ql_cl_tl"], files)
-    figure_plain(args.out, training, records, files)
+    if not args.no_plain:
+        figure_plain(args.out, training, records, files)
     for s in args.seeds:
         print(f"\nTable 8, seed {s} (success over every run; steps/robot and total over the successful runs, '-' with"
               f" fewer than {MIN_SUCCESSFUL_RUNS}; 'all runs': every run, an unfinished robot at the {MAX_FLEET_STEPS}-step"
@@ -947,8 +952,9 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         print(table_6(training, records, s))
         print("\nTable 7 (distinct states visited):")
         print(table_7(training, s, n_states(library)))
-    print("\nPlain Q-learning, one robot: Table 6's budgets do not reproduce its success here:")
-    print(table_plain_curve(training, records))
+    if not args.no_plain:
+        print("\nPlain Q-learning, one robot: Table 6's budgets do not reproduce its success here:")
+        print(table_plain_curve(training, records))
     if args.video is not None or args.simulate:
         mujoco_outputs(args, files)
     files.finish()
