@@ -773,7 +773,8 @@ def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
             "(Table 5), X = certificate round;\nnumber = curriculum level, 1 nearest the goal to 6 farthest")
     handles, names = ax1.get_legend_handles_labels()
     uniq = dict(zip(names, handles))
-    ax1.legend(uniq.values(), uniq.keys(), fontsize=7)
+    order = [n for n in list(STAGE_LABELS.values()) + ["certificate: forced starts"] if n in uniq]
+    ax1.legend([uniq[n] for n in order], order, fontsize=7)
     offset = 0
     returns = tr["returns"]
     seen = set()
@@ -790,7 +791,9 @@ def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
         offset += r.size
     ax2.set(xlabel="episode (curriculum order)", ylabel="return per robot (moving mean over 5 % of a level)",
             title=f"training return, seed {tr['seed']}")
-    ax2.legend(fontsize=7)
+    handles, names = ax2.get_legend_handles_labels()
+    uniq = dict(zip(names, handles))
+    ax2.legend([uniq[n] for n in order if n in uniq], [n for n in order if n in uniq], fontsize=7)
     _save(fig, out / "training.png", files)
 
 
