@@ -13,7 +13,7 @@ import pytest
 from qlmujoco.energy import DriveTrain, applied_torque, motor_current, run_energy, wheel_power
 
 ROUND = DriveTrain(torque_constant=0.5, armature_resistance=2.0, gear_ratio=10.0, gearbox_efficiency=0.8,
-                   driver_efficiency=0.5, electronics_power=3.0)
+                   driver_efficiency=0.5, electronics_power=3.0, no_load_current=0.0)  # the load's equations alone
 REGEN = replace(ROUND, regenerative_braking=True)
 
 # (torque N m, speed rad/s) -> (current A, mechanical W, battery W without regen, battery W with regen)
