@@ -28,6 +28,9 @@ RULES the text leaves open, chosen here (and nowhere else):
    doubled (54) or all 162 cells, the success rates move within the spread between training
    seeds (README; ``python -m experiments.library_multiagent --n-cells X`` measures it).
 2. D_M across floors goes through the nearest channel, the ride counting as one move (layout).
+   The authors' code stacks the floors into one 18 x 9 grid and takes the plain Manhattan
+   distance on it, without the detour to the channel (`stacked_manhattan`; ``--distance
+   stacked`` of the study measures it, README).
 3. Decisions are sequential within a step, in robot index order (section 3.4's video: "the
    yellow robot making a choice, followed by the blue robot's decision"; the authors' code does
    the same): robot i observes its state after robots 0..i-1 have moved and moves at once. So
@@ -46,7 +49,37 @@ RULES the text leaves open, chosen here (and nowhere else):
    with which our single robot finishes 6 % of the streams (``--gamma 0.99``).
 8. Training episodes stop after `MAX_TRAIN_STEPS` single-robot or `MAX_FLEET_STEPS` fleet steps
    (the authors' training loop had no cap: it spun forever when robots never finished).
-9. Curriculum levels, sources and transfers: `train.RULES`.
+9. Curriculum levels, sources and transfers, stage 4's budget, the convergence certificate:
+   `train.RULES`.
+
+DEPARTURES from the authors' code (Hiago013/rl-multiagent-transfer, read for this; README
+"Multi-robot library" gives each one's measured effect where there is one):
+
+- Hand-over after a floor-1 delivery: theirs (evaluation, ``view.py`` with ``multi_agent.step``:
+  ``if flag == 2 and gp < 81``) hands the next book out on the first floor-0 cell, ours at the
+  delivery point; ``tasks.HANDOVER_RULES`` has both (``--handover authors``). Their training
+  loop hands it out at once, as ours.
+- Bootstrap at a delivery: theirs from the returning state, ours from the next book's to-bay
+  state (`train` RULES 12; ``--delivery-bootstrap authors``).
+- The bootstrap's max: theirs over all five actions, the unavailable ones left at 0
+  (``np.max(q_table[state_, :])``), ours over the available ones. Not measured.
+- Curriculum: theirs confines the robot with temporary obstacles (``FECHAMENTOS``) and defines
+  levels as row bands of the stacked 18 x 9 grid, ours by shortest-path distance to the goal
+  (`train` RULES 1); their pick-up prior T4 is the fixed vector (-60, -40, -40, -40, -60)
+  (``transfer.from_to_reverse``), ours 80 % of the central bay's values. Not measured.
+- Collision: theirs moves the robot onto the other's cell with a penalty of the stage's goal
+  reward (``kg``; half again while returning) and its evaluation then hangs (``while True``),
+  ours keeps the robot where it was with -150 (eq. 3.5's r_c) and fails the run (RULES 3).
+- Stage-4 books: theirs 4, 6 and 8 (each robot's first book plus 2, 3, 4 queued), Table 5's 3,
+  4 and 5 here (``--stage4-books authors``). Their committed ``training.py`` loops over levels
+  ``range(0, 42)``, so its stage-4 branches (42 to 44) do not run as committed.
+- Queued books: theirs take the bays in a fixed order (``GridWorld.generate_demand``:
+  0, 4, 1, 3, 2, 1, 3, 2, 4, 0 off a stack), ours uniform (`tasks.book_stream`). Not measured.
+- Ties of the greedy choice: theirs the first best in (down, up, right, left, wait), ours
+  waiting first, then up, down, left, right (`kernels._best_available`). Not measured here.
+- D_M across floors: theirs on the stacked grid without the detour to the channel
+  (`stacked_manhattan`, ``--distance stacked``), ours through the nearest channel (RULES 2).
+- gamma: theirs 0.99, Table 4's 0.9 here (RULES 7, ``--gamma 0.99``).
 """
 
 from __future__ import annotations
@@ -86,6 +119,22 @@ class Rewards:
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
+
+
+def stacked_manhattan(library: Library) -> np.ndarray:
+    """float (N, N): the authors' D_M (``GridWorld.get_reward``): the two floors stacked into one
+    grid of ``2 * rows`` rows, floor 1 upside down below floor 0 so that the channel rows meet,
+    and the plain Manhattan distance on it, without the detour to a channel (RULES 2 adds it).
+
+    Raises:
+        ValueError: the library does not have two floors with its channels on the bottom border.
+    """
+    sides_ok = library.n_floors == 2 and library.channels and all(r == library.rows - 1 for r, _ in library.channels)
+    if not sides_ok:
+        raise ValueError(f"{library.name}: the stacked grid needs two floors joined by channels on the bottom row")
+    f, r, c = (library.cells[:, i] for i in range(3))
+    row = np.where(f == 0, r, 2 * library.rows - 1 - r)
+    return (np.abs(row[:, None] - row[None, :]) + np.abs(c[:, None] - c[None, :])).astype(np.float64)
 
 
 def n_states(library: Library) -> int:

@@ -588,6 +588,89 @@ def energy_section(summary: dict) -> str:
     return "\n".join(parts)
 
 
+FLEET_FIELDS = {
+    "meta": dict, "meta.study": str, "meta.seeds": list, "meta.runs": NUMBER, "meta.books": NUMBER,
+    "meta.handover": (str, type(None)), "meta.certificate": (dict, type(None)), "records": list, "records[]": dict,
+    "records[].method": str, "records[].robots": NUMBER,
+    **{f"records[].{k}": OPTIONAL_NUMBER for k in (
+        "seed", "success_rate", "steps_per_robot", "steps_per_robot_all_runs", "total_steps", "efficiency_normalized",
+        "success_rate_mean", "success_rate_min", "success_rate_max", "steps_per_robot_mean",
+        "steps_per_robot_all_runs_mean", "total_steps_mean", "efficiency_normalized_mean")},
+}
+
+
+@kind("fleet study", matches=study_is("library_multiagent"), fields=FLEET_FIELDS)
+def fleet_sections(runs: list[Run]) -> list[str]:
+    """Table 8 of each fleet run (`library_multiagent`), the published values beside ours."""
+    out: list[str] = []
+    for run in runs:
+        out += [run.heading("Table 8: the fleet in the two-floor library"), "", run.provenance(), "",
+                fleet_table(run.summary), ""]
+        figs = run.figures(run.folder.parent)
+        if figs:
+            out += ["Figures: " + ", ".join(figs), ""]
+    return out
+
+
+def _pct(v) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{100 * v:.0f}"
+
+
+def fleet_table(summary: dict) -> str:
+    """Table 8 with the published "Ours" and QL rows beside ours: success over every run (mean,
+    min and max over the seeds when there are several), steps per robot over the successful runs
+    and over every run, total steps, eq. 3.7's normalised efficiency, and the centralized
+    planners' success and totals; a verdict per success rate (reached, or the shortfall)."""
+    from .library_multiagent import TABLE_8, TABLE_8_QL, published_efficiency
+
+    meta, records = summary["meta"], summary["records"]
+    seeds = meta["seeds"]
+    note = "" if meta.get("library") == "library_2floor" else f" Library `{meta.get('library')}`: no published values."
+    several = len(seeds) > 1
+    if several:
+        rows = {(r["method"], r["robots"]): r for r in records if "seeds" in r}
+        get = lambda r, f: r.get(f"{f}_mean")  # noqa: E731
+    else:
+        rows = {(r["method"], r["robots"]): r for r in records if r.get("seed") == seeds[0]}
+        get = lambda r, f: r.get(f)  # noqa: E731
+    pub_e = published_efficiency()
+    published = meta.get("library") == "library_2floor"  # Table 8 is of the dissertation's library only
+    spread = " (min-max)" if several else ""
+    lines = [f"Seeds {seeds} ({'mean over them' if several else 'one seed'}), {meta['runs']} streams of "
+             f"{meta['books']} books per fleet size and seed, hand-over rule `{meta.get('handover') or 'ours'}`. "
+             "Success over every run; steps and totals over the successful runs ('-' with fewer than 10), and "
+             "steps over every run with an unfinished robot counted at the 500-step cap." + note, "",
+             f"| robots | method | success %{spread} | **pub. success %** | success vs pub. | steps/robot | "
+             "all runs | **pub. steps** | total | **pub. total** | E norm | **pub. E norm** |", "|" + " --- |" * 12]
+    sizes = sorted({n for _, n in rows})
+    for n in sizes:
+        for method in ("ql_cl_tl", "ql_plain_13950", "ql_plain_27900", "prioritized", "cbs"):
+            r = rows.get((method, n))
+            if r is None or (method.startswith("ql_plain") and n != 1):
+                continue
+            pub = (TABLE_8.get(n) if method == "ql_cl_tl" else TABLE_8_QL.get(method) if n == 1 else None
+                   ) if published else None
+            rate = get(r, "success_rate")
+            rng = (f" ({_pct(r.get('success_rate_min'))}-{_pct(r.get('success_rate_max'))})" if several else "")
+            if pub and rate is not None and math.isfinite(rate):
+                short = pub[2] - 100 * rate
+                verdict = "reached" if short <= 1e-9 else f"**-{short:.0f} points**"
+            else:
+                verdict = "-"
+            e_pub = _f(pub_e.get(n)) if method == "ql_cl_tl" and pub else "-"
+            lines.append(f"| {n} | {method} | {_pct(rate)}{rng} | {_f(pub[2], 0) if pub else '-'} | {verdict} | "
+                         f"{_f(get(r, 'steps_per_robot'))} | {_f(get(r, 'steps_per_robot_all_runs'))} | "
+                         f"{_f(pub[0]) if pub else '-'} | {_f(get(r, 'total_steps'))} | {_f(pub[1]) if pub else '-'} | "
+                         f"{_f(get(r, 'efficiency_normalized'))} | {e_pub} |")
+    cert = meta.get("certificate") or {}
+    if any(cert.values()):
+        lines += ["", "Convergence certificate at the end of training (states and two-robot encounters whose greedy "
+                  "policy never arrives): " + "; ".join(
+                      f"seed {s}: {c.get('total')} single-robot states, {c.get('encounters')} encounters"
+                      for s, c in cert.items() if c) + "."]
+    return "\n".join(lines)
+
+
 SPEED_FIELDS = {
     "meta": dict, "meta.maps": list, "meta.controllers": list, "meta.speeds": list, "meta.starts": dict,
     "meta.seed": NUMBER, "meta.planners": list, "meta.gain_rule": str, "meta.accuracy_constraint": str,
