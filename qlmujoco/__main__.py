@@ -2,4 +2,4 @@
 
 from qlmujoco.studies.commands import main
 
-raise SystemExit(main())
+raise SystemExit(main(typed_as="python -m qlmujoco"))

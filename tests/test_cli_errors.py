@@ -59,3 +59,38 @@ def test_a_bad_map_or_layout_is_one_line_and_exit_2_before_any_output(tmp_path, 
     assert "error:" in err[-1] and says.format(**fill) in err[-1], err
     assert not any("Traceback" in line for line in err)
     assert not (tmp_path / "out").exists()  # refused before the output folder was made
+
+
+STUDIES_WITH_A_RUN_STORE = ["energy_study", "speed_study", "scaling_study", "library_multiagent"]
+
+
+@pytest.mark.parametrize("name", STUDIES_WITH_A_RUN_STORE)
+@pytest.mark.parametrize("typed_as", [None, "qlmujoco {name}", "python -m qlmujoco {name}"])
+def test_a_study_names_itself_as_it_was_typed_in_one_error_line(tmp_path, capsys, name, typed_as):
+    """The shared run options are checked the same way by every resumable study, and the error
+    line starts with the command the user typed (``python -m experiments.NAME`` by default)."""
+    from qlmujoco.studies import commands
+
+    out = tmp_path / "out"
+    cases = [(["--jobs", "0"], "--jobs must be at least 1, got 0"),
+             (["--jobs", "two"], "--jobs must be an integer, got 'two'"),
+             (["--address", "127.0.0.1:1"], "--address needs --backend ray")]
+    prog = (typed_as or "python -m experiments.{name}").format(name=name)
+    for argv, says in cases:
+        with pytest.raises(SystemExit) as exit_:
+            commands.run(name, argv + ["--out", str(out)], typed_as=typed_as and prog)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"{prog}: error: ") and says in err[0], err
+    assert not out.exists()
+    assert commands.prog(name) == f"python -m experiments.{name}"  # the running command's name is not kept
+
+
+def test_the_console_script_passes_its_own_name_to_the_command(capsys):
+    from qlmujoco.studies import commands
+
+    with pytest.raises(SystemExit):
+        commands.main(["energy_study", "--jobs", "0"], typed_as="python -m qlmujoco")
+    assert capsys.readouterr().err.startswith("python -m qlmujoco energy_study: error: --jobs must be at least 1")
+    assert commands.main(["nosuch"], typed_as="python -m qlmujoco") == 2
+    assert capsys.readouterr().err.startswith("python -m qlmujoco: unknown command 'nosuch'")

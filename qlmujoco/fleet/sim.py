@@ -53,7 +53,6 @@ import math
 import os
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path as FilePath
 
 import mujoco
 import numpy as np
@@ -62,7 +61,7 @@ from ..control import LOOKAHEAD, SPEED, VectorFieldController
 from ..drive import PIONEER_DRIVE_LOOP, DriveLoop, DriveLoopState
 from ..energy import PIONEER_DRIVE_TRAIN, PIONEER_FRICTION, DriveTrain, Friction, applied_torque, wheel_power
 from ..grid import GridMap
-from ..render import (FPS, SPEEDUP, caption_band_height, caption_font, draw_overlay, frame_times, label_font,
+from ..render import (FPS, SPEEDUP, caption_band_height, caption_font, draw_overlay, frame_times,
                       open_renderer, project, write_video)
 from ..scene import (
     DEFAULT_CLEARANCE,

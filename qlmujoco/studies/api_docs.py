@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import qlmujoco
+from . import commands
 from qlmujoco.cli import OutputError, check_output_dir
 
 DEFAULT_OUT = Path("build") / "api"
@@ -70,7 +71,7 @@ def build(out: Path, show_source: bool = True) -> list[Path]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="qlmujoco api_docs", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=commands.prog("api_docs"), description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     args = ap.parse_args(argv)
     start = time.perf_counter()

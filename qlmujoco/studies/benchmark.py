@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 
+from . import commands
+
 AUTHORS_TRAINING_S = 150.0
 """Training time of one map-1 table in the authors' implementation, s: 150 ± 3 s (the
 dissertation, section 2.2.3.1, on the authors' machine; not measured by this benchmark)."""
@@ -71,7 +73,7 @@ def bench_planning(repeats: int = 21) -> None:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m experiments.benchmark", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=commands.prog("benchmark"), description=__doc__.splitlines()[0])
     ap.add_argument("--section", nargs="+", default=["training", "planning", "physics", "render"],
                     choices=["training", "planning", "physics", "render"])
     args = ap.parse_args(argv)

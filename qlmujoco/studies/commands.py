@@ -39,33 +39,50 @@ COMMANDS: dict[str, tuple[str, dict, str]] = {
 """Command name -> (module of `qlmujoco.studies`, keyword arguments of its ``main``, one line of help)."""
 
 
-def run(name: str, argv: Sequence[str] | None = None) -> int:
+_RUNNING: list[str] = []
+"""How each running command was typed (its ``prog``), innermost last."""
+
+
+def prog(name: str) -> str:
+    """The command line that started command ``name``, for its ``--help`` and error lines:
+    ``qlmujoco NAME``, ``python -m qlmujoco NAME``, or (called from Python or
+    ``experiments/NAME.py``) ``python -m experiments.NAME``."""
+    return _RUNNING[-1] if _RUNNING else f"python -m experiments.{name}"
+
+
+def run(name: str, argv: Sequence[str] | None = None, typed_as: str | None = None) -> int:
     """Run command ``name`` with ``argv`` (default ``sys.argv[1:]``); returns its exit status.
 
-    A study's ``main`` returns its results (for callers in Python) or an exit status; errors leave
-    it as ``SystemExit``, which passes through.
+    ``typed_as`` is how the user started it (default ``python -m experiments.NAME``). A study's
+    ``main`` returns its results (for callers in Python) or an exit status; errors leave it as
+    ``SystemExit``, which passes through.
     """
     module_name, kwargs, _ = COMMANDS[name]
     module = importlib.import_module(f"qlmujoco.studies.{module_name}")
-    result = module.main(list(sys.argv[1:] if argv is None else argv), **kwargs)
+    _RUNNING.append(typed_as or f"python -m experiments.{name}")
+    try:
+        result = module.main(list(sys.argv[1:] if argv is None else argv), **kwargs)
+    finally:
+        _RUNNING.pop()
     return result if isinstance(result, int) else 0
 
 
-def usage() -> str:
+def usage(typed_as: str = "qlmujoco") -> str:
     width = max(map(len, COMMANDS))
-    lines = ["usage: qlmujoco NAME [options]   (qlmujoco NAME --help for a command's options)", "", "commands:"]
+    lines = [f"usage: {typed_as} NAME [options]   ({typed_as} NAME --help for a command's options)", "", "commands:"]
     lines += [f"  {name:<{width}}  {help_}" for name, (_, _, help_) in COMMANDS.items()]
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """The ``qlmujoco`` console script: ``qlmujoco NAME [options]``."""
+def main(argv: Sequence[str] | None = None, typed_as: str = "qlmujoco") -> int:
+    """The ``qlmujoco`` console script: ``qlmujoco NAME [options]`` (``typed_as`` is how it was
+    started, ``python -m qlmujoco`` from `qlmujoco.__main__`)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print(usage())
+        print(usage(typed_as))
         return 0 if argv else 2
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        print(f"qlmujoco: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        print(f"{typed_as}: unknown command {name!r}\n\n{usage(typed_as)}", file=sys.stderr)
         return 2
-    return run(name, rest)
+    return run(name, rest, typed_as=f"{typed_as} {name}")

@@ -36,25 +36,24 @@ figures ``energy_vs_turns.png``, ``energy_vs_length.png``, ``energy_boxplot.png`
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import platform
 import time
 from dataclasses import replace
 from pathlib import Path as FilePath
 
 import numpy as np
 
+from . import commands
+from .common import (OneLineParser, add_run_options, check_maps, check_run_options, count, machine,
+                     markdown_table, pyplot, save_figure, study_run)
 from .grid_sim import SimulationProgress, mean_sd, sample_starts
-from qlmujoco import RewardWeights, __version__, load_map
+from qlmujoco import RewardWeights, load_map
 from qlmujoco.batch import CONTROLLERS, resolve_params
-from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse
 from qlmujoco.evaluate import all_start_poses
 from qlmujoco.fits import fit_linear, pearson
-from qlmujoco.mdp import check_mdp_size
 from qlmujoco.report import write_csv, write_json
 from qlmujoco.runs import PLANNERS, Planning, make_spec, run_specs
-from qlmujoco.store import BACKENDS, BackendError, backend_session, keep_only
+from qlmujoco.store import keep_only
 
 DEFAULT_MAPS = ("lars_map1", "lars_map2", "cba_library")
 MAP_PRESETS = {"lars_map1": "lars2023", "lars_map2": "lars2023", "cba_library": "cba2022"}
@@ -91,58 +90,33 @@ RUN_FIELDS = ("key", "map", "planner", "controller", "variant", "turn_penalty", 
               "tracking_rms_m", "tracking_max_m", "contacts")
 
 
-def _count(text: str, option: str):
-    if text == "all":
-        return "all"
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{option} must be a non-negative integer or 'all', got {text!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{option} must be a non-negative integer or 'all', got {n}")
-    return n
-
-
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m experiments.energy_study", description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("energy_study"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--maps", nargs="+", default=list(DEFAULT_MAPS), help="maps (default: %(default)s)")
     ap.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=PLANNERS, metavar="PLANNER",
                     help=f"planners, from {' '.join(PLANNERS)} (default: all)")
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=sorted(CONTROLLERS),
                     help="path followers (default: %(default)s); robustness and sweep use the first")
-    ap.add_argument("--starts", type=lambda t: _count(t, "--starts"), default=DEFAULT_STARTS,
+    ap.add_argument("--starts", type=count("--starts", 1, allow_all=True), default=DEFAULT_STARTS,
                     help=f"start poses per map, a seeded sample, the same for every planner, or 'all' "
                     f"(default {DEFAULT_STARTS})")
-    ap.add_argument("--robust-starts", type=lambda t: _count(t, "--robust-starts"), default=DEFAULT_ROBUST_STARTS,
+    ap.add_argument("--robust-starts", type=count("--robust-starts", 0, allow_all=True), default=DEFAULT_ROBUST_STARTS,
                     help=f"starts of the robustness table, a subsample of --starts; 0 skips it "
                     f"(default {DEFAULT_ROBUST_STARTS})")
-    ap.add_argument("--sweep-starts", type=lambda t: _count(t, "--sweep-starts"), default=DEFAULT_SWEEP_STARTS,
+    ap.add_argument("--sweep-starts", type=count("--sweep-starts", 0, allow_all=True), default=DEFAULT_SWEEP_STARTS,
                     help=f"starts of the turn-penalty sweep, a subsample of --starts; 0 skips it "
                     f"(default {DEFAULT_SWEEP_STARTS})")
     ap.add_argument("--turn-costs", nargs="+", type=float, default=list(DEFAULT_TURN_COSTS), metavar="T",
                     help="turn penalties of the sweep, reward -T per turn (default 0 1 ... 10 4.55)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the start sample and of the Q-tables (default 0)")
-    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: every core)")
-    ap.add_argument("--resume", action="store_true", help="keep the runs in OUT/runs.jsonl, run only the others")
-    ap.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
-    ap.add_argument("--address", default=None, help="Ray cluster to join (ray start --head); default: a local one")
+    ap.add_argument("--seed", type=count("--seed", 0), default=0,
+                    help="seed of the start sample and of the Q-tables (default 0)")
+    add_run_options(ap, "keep the runs in OUT/runs.jsonl, run only the others")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "energy_study", help="output folder")
     args = ap.parse_args(argv)
-    if args.jobs is not None and args.jobs < 1:
-        ap.error(f"--jobs must be at least 1, got {args.jobs}")
-    if args.seed < 0:
-        ap.error(f"--seed must be non-negative, got {args.seed}")
-    if args.starts == 0:
-        ap.error("--starts must be at least 1")
     if any(not math.isfinite(t) or t < 0 for t in args.turn_costs):
         ap.error(f"--turn-costs must be finite and >= 0, got {args.turn_costs}")
-    if args.address and args.backend != "ray":
-        ap.error("--address needs --backend ray")
-    for name in args.maps:  # an unknown, unreadable or over-budget map: refused before any work
-        try:
-            check_mdp_size(load_map(name))
-        except ValueError as exc:  # MapError included
-            ap.error(f"--maps: {exc}")
+    check_run_options(ap, args)
+    check_maps(ap, args.maps)
     args.turn_costs = sorted(set(args.turn_costs))
     args.planners = [p for p in PLANNERS if p in args.planners]
     return args
@@ -407,29 +381,11 @@ def sweep_table(rows: list[dict], study: Study) -> list[dict]:
 # Figures
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> None:
-    from qlmujoco.files import atomic_output
-
-    fig.tight_layout()
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png")
-    _pyplot().close(fig)
-
-
 def plot_fit(path, rows, fits, study, along: str) -> None:
     """Battery energy against turns (``along="turns"``) or length (``"path_length_m"``), each run
     with the other regressor's fitted part taken off, and the fitted line: one panel per map and
     controller."""
-    plt = _pyplot()
+    plt = pyplot()
     maps, ctrls = list(study.maps), study.args.controllers
     fig, axes = plt.subplots(len(maps), len(ctrls), figsize=(4.6 * len(ctrls), 3.6 * len(maps)), dpi=110,
                              squeeze=False)
@@ -464,12 +420,12 @@ def plot_fit(path, rows, fits, study, along: str) -> None:
                           fontsize=8)
             ax.legend(fontsize=6)
             ax.grid(alpha=0.3)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_boxes(path, rows, study, planners) -> None:
     """Box plots of battery energy per planner and controller, one panel per map."""
-    plt = _pyplot()
+    plt = pyplot()
     maps, ctrls = list(study.maps), study.args.controllers
     fig, axes = plt.subplots(len(maps), 1, figsize=(max(6.0, 0.75 * len(planners) * (len(ctrls) + 1)), 3.4 * len(maps)),
                              dpi=110, squeeze=False)
@@ -493,13 +449,13 @@ def plot_boxes(path, rows, study, planners) -> None:
         ax.set_title(f"{name} (black line: median)", fontsize=9)
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3, axis="y")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_sweep(path, table, study) -> None:
     """Length, turns, time and battery energy against the turn penalty, one column per map; the
     turn penalty of least measured energy marked."""
-    plt = _pyplot()
+    plt = pyplot()
     maps = [m for m in study.maps if any(r["map"] == m for r in table)]
     quantities = (("path_length_m", "path length (m)"), ("turns", "turns (90-degree units)"),
                   ("time_s", "time (s)"), ("battery_energy_j", "battery energy (J)"))
@@ -522,7 +478,7 @@ def plot_sweep(path, table, study) -> None:
         axes[0][j].set_title(f"{name} ({n} starts; dotted: least energy)", fontsize=9)
         axes[0][j].legend(fontsize=7)
         axes[-1][j].set_xlabel("turn penalty (reward units per 90-degree turn)")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -614,12 +570,6 @@ def format_comparisons(comparisons: dict) -> str:
     return "\n".join(lines)
 
 
-def markdown_table(header: list[str], rows: list[list]) -> str:
-    """A Markdown table: a header row, the separator, one line per row of cells."""
-    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
-
-
 def format_robustness(rows: list[dict]) -> str:
     return markdown_table(
         ["map", "model parameters", "starts", "ranking by battery energy (least first)", "changed?"],
@@ -694,15 +644,6 @@ OUTPUTS = ("runs.csv", "summary.json", "sweep.csv", "robustness.csv", "energy_vs
            "energy_boxplot.png", "sweep.png")
 
 
-def _machine() -> dict:
-    import mujoco
-    import numba
-
-    return {"platform": platform.platform(), "machine": platform.machine(), "processor": platform.processor(),
-            "cpu_count": __import__("os").cpu_count(), "python": platform.python_version(), "qlmujoco": __version__,
-            "numpy": np.__version__, "mujoco": mujoco.__version__, "numba": numba.__version__}
-
-
 def _later_specs(study: Study, args) -> int:
     """The specs of the second phase (energy planner, robustness, sweep): the bound on its
     simulations that the progress bar counts with until they are planned (identical paths are
@@ -751,21 +692,8 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     t_start = time.perf_counter()
     study = Study(args)
-    out: FilePath = args.out
-    with contextlib.ExitStack() as stack:
-        try:
-            stack.enter_context(backend_session(args.backend, args.jobs, args.address))
-            # the previous run's files are superseded, except the run store a resumed run builds on
-            files = RunFiles.start(out, keep=["runs.jsonl"] if args.resume else [])
-        except (BackendError, OutputError) as exc:
-            refuse(str(exc))
-
-        def kept() -> str:
-            return f"{files.describe()}; the same command with --resume goes on from {out / 'runs.jsonl'}"
-
-        with interruptible(kept):
-            summary = analyse_and_write(study, args, files, t_start)
-    return summary
+    with study_run(args, ["runs.jsonl"]) as files:
+        return analyse_and_write(study, args, files, t_start)
 
 
 def analyse_and_write(study: Study, args, files, t_start: float) -> dict:
@@ -794,7 +722,7 @@ def analyse_and_write(study: Study, args, files, t_start: float) -> dict:
         "runs": len(every), "simulations_driven": study.simulations, "backend": args.backend, "jobs": args.jobs, "resumed": args.resume,
         "means": "means and sds over the successful runs (success_rate x runs of them); success rate over all runs; "
         "a run whose plan failed counts as a failed run",
-        "machine": _machine(),
+        "machine": machine(),
     }
     summary = {"meta": meta, "records": records, "fits": fits, "comparisons": comparisons, "robustness": rob,
                "sweep": sweep}

@@ -38,13 +38,13 @@ def sample_starts(starts: list, n: int | str, seed: int, what: str = "--starts")
 class TqdmProgress:
     """A `run_specs` progress callback drawing a tqdm bar on stderr."""
 
-    def __init__(self, desc: str):
-        self.desc, self.bar, self.total = desc, None, 0
+    def __init__(self, desc: str, what: str = "simulations"):
+        self.desc, self.what, self.bar, self.total = desc, what, None, 0
 
     def __call__(self, done: int, total: int) -> None:
         self.total = total
         if self.bar is None:
-            self.bar = tqdm(total=total, desc=f"{self.desc}: {total} simulations", file=sys.stderr)
+            self.bar = tqdm(total=total, desc=f"{self.desc}: {total} {self.what}", file=sys.stderr)
         self.bar.n = done
         self.bar.refresh()
         if done == total:

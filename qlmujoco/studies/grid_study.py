@@ -30,6 +30,7 @@ from pathlib import Path as FilePath
 import numpy as np
 from tqdm import tqdm
 
+from . import commands
 from qlmujoco import Pose, build_mdp, load_map
 from .grid_sim import SIM_STORE, SIM_SUMMARY_FIELDS, format_sim_table, simulate_sample, summarize_sim
 from .grid_tours import add_import_options, load_study_map, run_tour_study, tabular_refusal
@@ -56,7 +57,7 @@ STUDIES = {"lars_map1": ("lars2023", "lars2023"), "lars_map2": ("lars2023", "lar
 def parse_args(argv, map_name: str | None, schedule: str | None, reward: str | None) -> argparse.Namespace:
     generic = map_name is None
     ap = argparse.ArgumentParser(
-        prog="python -m experiments." + ("grid_study" if generic else map_name),
+        prog=commands.prog("grid_study" if generic else map_name),
         description=(f"Grid-level planning study on {'a map' if generic else map_name}: Q-learning against "
                      "the greedy Dijkstra, A* and BFS baselines and the exact optimum, laid out like the "
                      "dissertation's Tables 1 to 3."),

@@ -27,26 +27,27 @@ Run: ``python -m experiments.library_multiagent [--seeds 0 1 2 3 4] [--runs N] [
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import hashlib
 import io
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path as FilePath
 
 import numpy as np
 
-from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse, say
+from . import commands
+from .common import (OneLineParser, add_run_options, check_run_options, count, describe_load, finite, pyplot,
+                     save_figure, study_run)
+from qlmujoco.cli import RunFiles, say
 from qlmujoco.files import atomic_output, write_text
 from qlmujoco.fleet import centralized, executor, tasks, train
 from qlmujoco.fleet.layout import load_library, parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
 from qlmujoco.grid import MapError
-from qlmujoco.store import BACKENDS, BackendError, backend_session, compute, keep_only
+from qlmujoco.store import compute, keep_only
 
 FLEET_SIZES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 16)
 PUBLISHED_SIZES = tuple(range(1, 10))
@@ -91,64 +92,32 @@ STAGE4_HOURS = 11.67
 # Arguments
 
 
-class _Parser(argparse.ArgumentParser):
-    """Bad arguments: one line on stderr and exit status 2 (no usage block, no traceback)."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
-
-
-def _finite(name: str, low: float, high: float = math.inf, low_open: bool = True):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v) or not (v > low if low_open else v >= low) or v > high:
-            bound = f"{'>' if low_open else '>='} {low:g}" + (f" and <= {high:g}" if math.isfinite(high) else "")
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number {bound}, got {text!r}")
-        return v
-    return parse
-
-
-def _count(name: str, low: int = 1):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"{name} must be at least {low}, got {v}")
-        return v
-    return parse
-
-
 def parse_args(argv=None) -> argparse.Namespace:
     """The options, every one checked, the library loaded (``args.library_map``) and the fleet
     sizes checked against its free cells, before any work: a bad one is one line, exit 2."""
-    ap = _Parser(prog="python -m experiments.library_multiagent", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=_count("--runs"), default=100, help="book streams per fleet size (default 100)")
-    ap.add_argument("--books", type=_count("--books"), default=10, help="books per stream (default 10)")
-    ap.add_argument("--robots", type=_count("--robots"), nargs="+", default=list(FLEET_SIZES),
+    ap = OneLineParser(prog=commands.prog("library_multiagent"), description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=count("--runs"), default=100, help="book streams per fleet size (default 100)")
+    ap.add_argument("--books", type=count("--books"), default=10, help="books per stream (default 10)")
+    ap.add_argument("--robots", type=count("--robots"), nargs="+", default=list(FLEET_SIZES),
                     help="fleet sizes (default 1..9 12 16)")
     seeds = ap.add_mutually_exclusive_group()
-    seeds.add_argument("--seeds", type=_count("--seeds", 0), nargs="+", default=None,
+    seeds.add_argument("--seeds", type=count("--seeds", 0), nargs="+", default=None,
                        help="training seeds, one table each, each with its own task streams (default 0)")
-    seeds.add_argument("--seed", type=_count("--seed", 0), default=None, help="one training seed (--seeds N)")
+    seeds.add_argument("--seed", type=count("--seed", 0), default=None, help="one training seed (--seeds N)")
     ap.add_argument("--handover", choices=tasks.HANDOVER_RULES, default="ours",
                     help="when a robot that delivered on floor 1 takes its next book: at once (ours, default) "
                          "or on floor 0 (the authors' evaluation)")
-    ap.add_argument("--gamma", type=_finite("--gamma", 0, 1), default=0.9,
+    ap.add_argument("--gamma", type=finite("--gamma", 0, 1), default=0.9,
                     help="discount factor (default 0.9, Table 4; the authors' code 0.99)")
-    ap.add_argument("--n-cells", type=_finite("--n-cells", 0), default=Rewards().n_cells,
+    ap.add_argument("--n-cells", type=finite("--n-cells", 0), default=Rewards().n_cells,
                     help="N_cells of eq. 3.4 (default 27, see rules.RULES)")
-    ap.add_argument("--episode-scale", type=_finite("--episode-scale", 0), default=1.0,
+    ap.add_argument("--episode-scale", type=finite("--episode-scale", 0), default=1.0,
                     help="multiply every training budget (default 1: the dissertation's; smaller for quick checks)")
-    ap.add_argument("--fleet-scale", type=_finite("--fleet-scale", 0), default=train.FLEET_SCALE,
+    ap.add_argument("--fleet-scale", type=finite("--fleet-scale", 0), default=train.FLEET_SCALE,
                     help=f"multiply stage 4's budget (default {train.FLEET_SCALE:g}; 1 is Table 5's, train.RULES 11)")
     ap.add_argument("--no-certify", action="store_true",
                     help="no convergence certificate and no training from its failing states (train.RULES 10)")
-    ap.add_argument("--encounter-sample", type=_count("--encounter-sample"), default=None,
+    ap.add_argument("--encounter-sample", type=count("--encounter-sample"), default=None,
                     help="certify a seeded sample of this many two-robot encounters (default: all of them)")
     dep = ap.add_argument_group("departures from the authors' code (train.RULES, rules.RULES; README)")
     dep.add_argument("--stage4-books", choices=("table5", "authors"), default="table5",
@@ -159,27 +128,23 @@ def parse_args(argv=None) -> argparse.Namespace:
                      help="eq. 3.3 across floors: via the nearest channel (ours) or on the authors' stacked grid")
     dep.add_argument("--centralized-follow", choices=("index", "any"), default="index",
                      help="the planners' robots follow only a lower index, as the learned executor's (default), or any")
-    ap.add_argument("--cbs-nodes", type=_count("--cbs-nodes"), default=50,
+    ap.add_argument("--cbs-nodes", type=count("--cbs-nodes"), default=50,
                     help="CBS budget per assignment event, high-level expansions (default 50; reproducible, unlike a time budget)")
     ap.add_argument("--no-centralized", action="store_true", help="skip the prioritized and CBS planners")
     ap.add_argument("--no-plain", action="store_true", help="skip plain Q-learning (Table 6's baseline and its curve)")
     ap.add_argument("--library", default="library_2floor", help="library map file or shipped name")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "library_multiagent", help="output folder")
-    ap.add_argument("--jobs", type=_count("--jobs"), default=None, help="worker processes (default: every core)")
-    ap.add_argument("--resume", action="store_true", help=f"keep the records in OUT/{STORE}, compute only the others")
-    ap.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
-    ap.add_argument("--address", default=None, help="Ray cluster to join (ray start --head); default: a local one")
+    add_run_options(ap, f"keep the records in OUT/{STORE} and the saved tables, compute only the others")
     mj = ap.add_argument_group("MuJoCo")
     mj.add_argument("--video", type=FilePath, default=None, help="render one 3-robot run of ours to this MP4")
     mj.add_argument("--simulate", action="store_true", help="drive a seeded sample of our runs in MuJoCo")
-    mj.add_argument("--sim-runs", type=_count("--sim-runs"), default=3,
+    mj.add_argument("--sim-runs", type=count("--sim-runs"), default=3,
                     help="runs per fleet size for --simulate, a seeded sample of the grid runs that finished (default 3)")
     args = ap.parse_args(argv)
     args.seeds = args.seeds if args.seeds is not None else [0 if args.seed is None else args.seed]
     args.seeds = list(dict.fromkeys(args.seeds))
     args.robots = sorted(set(args.robots))
-    if args.address and args.backend != "ray":
-        ap.error("--address needs --backend ray")
+    check_run_options(ap, args)
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         ap.error(f"--video {args.video}: the name must end in .mp4")
     try:
@@ -686,27 +651,10 @@ def write_training(out: FilePath, training: dict, meta: dict, files: RunFiles) -
     files.add(out / "training_returns.npz")
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: FilePath, files: RunFiles) -> None:
-    fig.tight_layout()
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    _pyplot().close(fig)
-    files.add(path)
-
-
 def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: RunFiles) -> None:
     """Success, steps per robot and eq. 3.7's efficiency against the fleet size, every method
     (the mean over the seeds, ours with its min-max band), the published rows dashed."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     several = len(seeds) > 1
     for i, method in enumerate(METHODS):
@@ -750,7 +698,7 @@ def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: Ru
     for ax in axes:
         ax.legend(fontsize=6.5)
         ax.grid(alpha=0.3)
-    _save(fig, out / "steps_and_efficiency.png", files)
+    save_figure(fig, out / "steps_and_efficiency.png", files, dpi=120)
 
 
 STAGE_LABELS = {1: "stage 1: delivery", 2: "stage 2: pick-up", 3: "stage 3: return", 4: "stage 4: fleet"}
@@ -758,7 +706,7 @@ STAGE_LABELS = {1: "stage 1: delivery", 2: "stage 2: pick-up", 3: "stage 3: retu
 
 def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
     """Figure 18 (time per curriculum level) and the training return of every episode, one seed."""
-    plt = _pyplot()
+    plt = pyplot()
     levels = sorted(tr["levels"] + tr["repairs"], key=lambda r: (r["stage"], r["phase"] == "repair"))  # as they ran
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.6))
     colours = {s: f"C{s - 1}" for s in STAGE_LABELS}
@@ -794,11 +742,11 @@ def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
     handles, names = ax2.get_legend_handles_labels()
     uniq = dict(zip(names, handles))
     ax2.legend([uniq[n] for n in order if n in uniq], [n for n in order if n in uniq], fontsize=7)
-    _save(fig, out / "training.png", files)
+    save_figure(fig, out / "training.png", files, dpi=120)
 
 
 def figure_plain(out: FilePath, training: dict, records: list[dict], files: RunFiles) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for s in sorted(training):
         xs, ys = [], []
@@ -813,7 +761,7 @@ def figure_plain(out: FilePath, training: dict, records: list[dict], files: RunF
            title="plain Q-learning: Table 6's budgets do not reproduce its success here")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    _save(fig, out / "plain_ql.png", files)
+    save_figure(fig, out / "plain_ql.png", files, dpi=120)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -876,32 +824,14 @@ def mujoco_outputs(args, files: RunFiles) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
-def _load() -> str:
-    try:
-        return "load average {:.1f} {:.1f} {:.1f}".format(*os.getloadavg())
-    except OSError:
-        return "load average unknown"
-
-
 def main(argv=None) -> dict:
     """The study; exits 2 on a bad option, 130 on Ctrl-C (the finished jobs stay in OUT/runs.jsonl
     for --resume). The backend is joined before the output folder is touched."""
     args = parse_args(argv)
     t_start = time.perf_counter()
-    load_start = _load()
-    with contextlib.ExitStack() as stack:
-        try:
-            stack.enter_context(backend_session(args.backend, args.jobs, args.address))
-            keep = [STORE] + [f"tables/seed_{s:02d}.npz" for s in args.seeds] if args.resume else []
-            files = RunFiles.start(args.out, keep=keep)
-        except (BackendError, OutputError) as exc:
-            refuse(str(exc))
-
-        def kept() -> str:
-            return f"{files.describe()}; the same command with --resume goes on from {args.out / STORE}"
-
-        with interruptible(kept):
-            return run_study(args, files, t_start, load_start)
+    load_start = describe_load()
+    with study_run(args, [STORE] + [f"tables/seed_{s:02d}.npz" for s in args.seeds]) as files:
+        return run_study(args, files, t_start, load_start)
 
 
 def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
@@ -963,7 +893,7 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
     files.finish()
     total = time.perf_counter() - t_start
     print(f"\nwrote {args.out}/ (summary.csv, summary.json, training.json, training_returns.npz, figures); "
-          f"total time {total:.0f} s (training and evaluation {evaluation_s:.0f} s; {load_start}, at the end {_load()})")
+          f"total time {total:.0f} s (training and evaluation {evaluation_s:.0f} s; {load_start}, at the end {describe_load()})")
     return {"records": records, "training": training}
 
 

@@ -31,6 +31,7 @@ import argparse
 
 from dataclasses import replace
 
+from . import commands
 from qlmujoco import Pose, parse_map, path_from_actions
 from qlmujoco.control import Gains
 from qlmujoco.drive import PIONEER_DRIVE_LOOP, DriveLoop
@@ -131,13 +132,13 @@ def sensitivity(cells: int = 4) -> list[tuple[str, float, dict]]:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m experiments.manoeuvres", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=commands.prog("manoeuvres"), description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=4, help="straight cells around each manoeuvre (default 4)")
     ap.add_argument("--sensitivity", action="store_true",
                     help="also give the turn / cell ratios with each assumed parameter halved and doubled")
     args = ap.parse_args(argv)
     costs = manoeuvre_costs(args.cells)
-    print(f"| controller | manoeuvre | time (s) | effort (rad) | mechanical (J) | motor (J) | battery (J) | "
+    print("| controller | manoeuvre | time (s) | effort (rad) | mechanical (J) | motor (J) | battery (J) | "
           "battery in cells | motor in cells |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, table in costs.items():

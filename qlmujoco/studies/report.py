@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Callable
 
+from . import commands
 from qlmujoco.cli import say
 from qlmujoco.files import write_text
 from qlmujoco.report import PUBLISHED, _pm, length_as_published
@@ -842,7 +843,7 @@ def check_writable(results: FilePath) -> None:
 
 
 def main(argv=None) -> FilePath:
-    ap = argparse.ArgumentParser(prog="python -m experiments.report", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=commands.prog("report"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=FilePath, default=FilePath("results"), help="folder of experiment folders")
     args = ap.parse_args(argv)
     if not args.results.is_dir():

@@ -38,7 +38,6 @@ Outputs in ``--out`` (default ``results/scaling_study/``): ``instances.jsonl`` (
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
 import json
 import math
@@ -49,12 +48,14 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
+from . import commands
+from .common import OneLineParser, add_run_options, check_run_options, load_average, pyplot, save_figure, study_run
 from qlmujoco import __version__
-from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse, say
+from qlmujoco.cli import RunFiles, say
 from qlmujoco.fits import fit_exponential, fit_power_law
 from qlmujoco.layouts import WarehouseParams, warehouse_layout
 from qlmujoco.report import write_csv, write_json
-from qlmujoco.store import BACKENDS, BackendError, backend_session, compute, keep_only
+from qlmujoco.store import compute, keep_only
 
 DEFAULT_SIZES = (10, 14, 20, 28, 40, 56, 80, 113, 200)
 DEFAULT_TARGETS = (1, 2, 3, 4, 5, 6, 7, 8)
@@ -86,7 +87,7 @@ CSV_FIELDS = RECORD_FIELDS[:-1] + ("dijkstra_gap_pct", "astar_gap_pct", "bfs_gap
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m experiments.scaling_study", description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("scaling_study"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true",
                     help=f"a few minutes: sizes {QUICK['sizes']}, targets {QUICK['targets']}, many {QUICK['many']}, "
                     f"{QUICK['seeds']} seeds, a budget of {QUICK['max_episodes']:,} episodes")
@@ -106,10 +107,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--tour-starts", type=int, default=None, help="sampled starts for the many-target planner (10)")
     ap.add_argument("--routing-solutions", type=int, default=100,
                     help="solutions the routing solver goes through per plan (default 100, tour.ROUTING_SOLUTION_LIMIT)")
-    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: every core)")
-    ap.add_argument("--resume", action="store_true", help="keep the instances in OUT/instances.jsonl, run the others")
-    ap.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
-    ap.add_argument("--address", default=None, help="Ray cluster to join (ray start --head); default: a local one")
+    add_run_options(ap, "keep the instances in OUT/instances.jsonl, run the others")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "scaling_study", help="output folder")
     args = ap.parse_args(argv)
     preset = QUICK if args.quick else {"sizes": DEFAULT_SIZES, "targets": DEFAULT_TARGETS, "many": DEFAULT_MANY,
@@ -130,10 +128,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     for option, ok in checks.items():
         if not ok:
             ap.error(f"{option} must be {ranges[option]}, got {getattr(args, option[2:].replace('-', '_'))}")
-    if args.jobs is not None and args.jobs < 1:
-        ap.error(f"--jobs must be at least 1, got {args.jobs}")
-    if args.address and args.backend != "ray":
-        ap.error("--address needs --backend ray")
+    check_run_options(ap, args)
     return args
 
 
@@ -313,7 +308,7 @@ def _measure_planners(grid_map, starts, reference, task: dict, rec: dict) -> Non
     from qlmujoco.metrics import path_metrics
     from qlmujoco.mdp import RewardWeights
     from qlmujoco.planners import plan_greedy
-    from qlmujoco.tour import MAX_EXACT_TARGETS, plan_tour, prepare_tour, routing_available
+    from qlmujoco.tour import MAX_EXACT_TARGETS, prepare_tour, routing_available
 
     weights = RewardWeights.preset("lars2023")
     pick = _sample(len(starts), task["tour_starts"], task["seed"] + 1)
@@ -527,33 +522,42 @@ def _loglog(ax, rows, x, y, label, marker="o"):
         ax.loglog(*zip(*pts), marker, ms=4, alpha=0.8, label=label)
 
 
+def _fit_line(ax, rows, x, fit: dict | None, name: str) -> None:
+    """The fitted power law ``factor * x**exponent`` over the x range of ``rows``, dashed."""
+    law = (fit or {}).get("power_law")
+    xs = [r[x] for r in rows if r.get(x)]
+    if not law or not xs or not (math.isfinite(law["factor"]) and math.isfinite(law["exponent"]["value"])):
+        return
+    grid = np.geomspace(min(xs), max(xs), 50)
+    ax.loglog(grid, law["factor"] * grid ** law["exponent"]["value"], "--", lw=1, color="0.4",
+              label=f"{name} ~ {x}^{law['exponent']['value']:.2f}")
+
+
 def plot_sweep(path: FilePath, records: list[dict], fits: dict, sweep: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from qlmujoco.files import atomic_output
-
+    plt = pyplot()
     rows = [r for r in records if r["sweep"] == sweep]
     x = "cells" if sweep == "size" else "targets"
     conv = [r for r in rows if r["converged"]]
     failed = [r for r in rows if not r["converged"] and r.get("episodes")]
+    fit = fits.get(sweep, {}).get("fits", {})  # fit_sweeps: power laws over the converged instances
     fig, axes = plt.subplots(2, 2, figsize=(10, 8), dpi=110)
     ax = axes[0][0]
     _loglog(ax, rows, x, lambda r: r["states"], "states")
     _loglog(ax, rows, x, lambda r: r.get("mdp_bytes"), "MDP bytes", "s")
+    _fit_line(ax, rows, x, fit.get("states"), "states")
     ax.set_title("size of the MDP")
     ax = axes[0][1]
     _loglog(ax, conv, x, lambda r: r["episodes"], "episodes to converge")
     _loglog(ax, failed, x, lambda r: r["episodes"], "budget ran out", "rx")
     _loglog(ax, conv, x, lambda r: r["steps"] / r["episodes"], "steps per episode", "^")
+    _fit_line(ax, conv, x, fit.get("episodes"), "episodes")
     ax.set_title("training effort")
     ax = axes[1][0]
     _loglog(ax, conv, x, lambda r: r["train_seconds"], "QL training (converged)")
     _loglog(ax, failed, x, lambda r: r["train_seconds"], "QL training (budget ran out)", "rx")
     _loglog(ax, rows, x, lambda r: r.get("exact_seconds"), "exact optimum, every start", "s")
     _loglog(ax, rows, x, lambda r: r.get("tour_prepare_seconds"), "tour programme (once per map)", "d")
+    _fit_line(ax, conv, x, fit.get("train_seconds"), "training")
     ax.set_title("wall time (s)")
     ax = axes[1][1]
     pts = [(r[x], 100 * r["success_rate"]) for r in rows if r.get("success_rate") is not None]
@@ -571,20 +575,11 @@ def plot_sweep(path: FilePath, records: list[dict], fits: dict, sweep: str) -> N
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     fig.suptitle(f"Tabular QL on warehouse layouts: {'map size at 4 targets' if sweep == 'size' else 'number of targets'}")
-    fig.tight_layout()
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_many(path: FilePath, records: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from qlmujoco.files import atomic_output
-
+    plt = pyplot()
     rows = [r for r in records if r["sweep"] in ("targets", "many")]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
     for key, label in (("tour_plan_ms", "exact tour programme"), ("routing_plan_ms", "routing solver")):
@@ -604,10 +599,7 @@ def plot_many(path: FilePath, records: list[dict]) -> None:
         ax.set_xlabel("targets")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -637,13 +629,6 @@ def format_records(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _load() -> list[float]:
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return []
-
-
 def main(argv=None) -> dict:
     """The study; exits 130 on Ctrl-C, keeping the finished instances for --resume.
 
@@ -651,19 +636,8 @@ def main(argv=None) -> dict:
     touched, so a bad address costs nothing that was on disk."""
     args = parse_args(argv)
     t_start = time.perf_counter()
-    out: FilePath = args.out
-    with contextlib.ExitStack() as stack:
-        try:
-            stack.enter_context(backend_session(args.backend, args.jobs, args.address))
-            files = RunFiles.start(out, keep=["instances.jsonl"] if args.resume else [])
-        except (BackendError, OutputError) as exc:
-            refuse(str(exc))
-
-        def kept() -> str:
-            return f"{files.describe()}; the same command with --resume goes on from {out / 'instances.jsonl'}"
-
-        with interruptible(kept):
-            return run_study(args, files, t_start)
+    with study_run(args, ["instances.jsonl"]) as files:
+        return run_study(args, files, t_start)
 
 
 def run_study(args, files: RunFiles, t_start: float) -> dict:
@@ -672,7 +646,7 @@ def run_study(args, files: RunFiles, t_start: float) -> dict:
     from .grid_sim import TqdmProgress
 
     out: FilePath = args.out
-    load_start = _load()
+    load_start = load_average()
     tasks = instance_tasks(args)
     code = _code_hash()
     keys = [task_key(t, code) for t in tasks]
@@ -687,7 +661,7 @@ def run_study(args, files: RunFiles, t_start: float) -> dict:
     say(f"{len(tasks)} instances (largest first) on {args.backend} with {args.jobs or os.cpu_count()} workers")
     records = compute(keys, tasks, measure_instance, out / "instances.jsonl", resume=args.resume,
                       required=RECORD_FIELDS, backend=args.backend, jobs=args.jobs, address=args.address,
-                      progress=TqdmProgress("scaling study"), what="instances")
+                      progress=TqdmProgress("scaling study", "instances"), what="instances")
     keep_only(out / "instances.jsonl", keys)  # this run's instances, none of an earlier run's
     files.add(out / "instances.jsonl")
     order = {"size": 0, "targets": 1, "many": 2}
@@ -718,7 +692,7 @@ def run_study(args, files: RunFiles, t_start: float) -> dict:
             say(f"error: could not draw {out / name}: {type(exc).__name__}: {exc}")
             failed.append(name)
     meta["run_time_s"] = time.perf_counter() - t_start
-    meta["load_average_end"] = _load()
+    meta["load_average_end"] = load_average()
     files.add(write_json(out / "summary.json", summary))
     files.finish()
     print("\n" + format_records(records))

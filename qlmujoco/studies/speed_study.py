@@ -40,7 +40,6 @@ Outputs in ``--out`` (default ``results/speed_study/``): ``runs.jsonl`` (the run
 from __future__ import annotations
 
 import argparse
-import contextlib
 import hashlib
 import json
 import math
@@ -49,20 +48,21 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from .energy_study import MAP_PRESETS, _count, _machine, _pyplot, _save, format_order, markdown_table, ranking
+from . import commands
+from .common import (OneLineParser, add_run_options, check_maps, check_run_options, count, machine,
+                     markdown_table, pyplot, save_figure, study_run)
+from .energy_study import MAP_PRESETS, format_order, ranking
 from .grid_sim import SimulationProgress, mean_sd, sample_starts
 from qlmujoco import RewardWeights, load_map
 from qlmujoco.batch import CONTROLLERS, resolve_params
-from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse
 from qlmujoco.control import ARRIVAL_RADIUS, K_F, LOOKAHEAD, SPEED, Gains
 from qlmujoco.drive import PIONEER_DRIVE_LOOP
 from qlmujoco.evaluate import all_start_poses
 from qlmujoco.fits import fit_linear
-from qlmujoco.mdp import check_mdp_size
 from qlmujoco.report import write_csv, write_json
 from qlmujoco.robot import PIONEER_3DX
 from qlmujoco.runs import CODE_HASH, Planning, make_spec, run_specs
-from qlmujoco.store import BACKENDS, BackendError, backend_session, compute, keep_only
+from qlmujoco.store import compute, keep_only
 
 DEFAULT_MAPS = ("lars_map1", "lars_map2", "cba_library")
 PLANNERS = ("ql", "dijkstra", "astar", "bfs", "optimal")
@@ -143,36 +143,23 @@ def _speed(text: str) -> float:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m experiments.speed_study", description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("speed_study"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--maps", nargs="+", default=list(DEFAULT_MAPS), help="maps (default: %(default)s)")
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=sorted(CONTROLLERS),
                     help="path followers (default: %(default)s)")
     ap.add_argument("--speeds", nargs="+", type=_speed, default=list(DEFAULT_SPEEDS), metavar="V",
                     help=f"cruise speeds, m/s (default: {' '.join(f'{v:g}' for v in DEFAULT_SPEEDS)}); "
                     f"{BASELINE_SPEED:g} is always added")
-    ap.add_argument("--starts", type=lambda t: _count(t, "--starts"), default=DEFAULT_STARTS,
+    ap.add_argument("--starts", type=count("--starts", 1, allow_all=True), default=DEFAULT_STARTS,
                     help=f"start poses per map, a seeded sample, the same for every planner and speed, or 'all' "
                     f"(default {DEFAULT_STARTS})")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the start sample and of the Q-tables (default 0)")
-    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: every core)")
-    ap.add_argument("--resume", action="store_true", help="keep the runs in OUT's stores, run only the others")
-    ap.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
-    ap.add_argument("--address", default=None, help="Ray cluster to join (ray start --head); default: a local one")
+    ap.add_argument("--seed", type=count("--seed", 0), default=0,
+                    help="seed of the start sample and of the Q-tables (default 0)")
+    add_run_options(ap, "keep the runs in OUT's stores, run only the others")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "speed_study", help="output folder")
     args = ap.parse_args(argv)
-    if args.jobs is not None and args.jobs < 1:
-        ap.error(f"--jobs must be at least 1, got {args.jobs}")
-    if args.seed < 0:
-        ap.error(f"--seed must be non-negative, got {args.seed}")
-    if args.starts == 0:
-        ap.error("--starts must be at least 1")
-    if args.address and args.backend != "ray":
-        ap.error("--address needs --backend ray")
-    for name in args.maps:  # an unknown, unreadable or over-budget map: refused before any work
-        try:
-            check_mdp_size(load_map(name))
-        except ValueError as exc:  # MapError included
-            ap.error(f"--maps: {exc}")
+    check_run_options(ap, args)
+    check_maps(ap, args.maps)
     args.speeds = sorted({round(v, 6) for v in args.speeds} | {BASELINE_SPEED})
     return args
 
@@ -418,7 +405,7 @@ def physics_summary(physics: list[dict]) -> dict:
 def plot_energy_vs_speed(path, records, best, study) -> None:
     """Battery (top) and motor energy (bottom) per run against the cruise speed, one column per
     map, a line per controller; the least-energy speed under the accuracy constraint ringed."""
-    plt = _pyplot()
+    plt = pyplot()
     maps = list(study.maps)
     fig, axes = plt.subplots(2, len(maps), figsize=(4.4 * len(maps), 6.4), dpi=110, squeeze=False, sharex=True)
     for j, name in enumerate(maps):
@@ -439,13 +426,13 @@ def plot_energy_vs_speed(path, records, best, study) -> None:
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_energy_vs_tracking(path, records, fronts, study) -> None:
     """Battery energy against tracking RMS, one panel per map, each speed a point (its label in
     m/s), the Pareto front joined; hollow: the run set misses the accuracy constraint."""
-    plt = _pyplot()
+    plt = pyplot()
     maps = list(study.maps)
     fig, axes = plt.subplots(1, len(maps), figsize=(4.6 * len(maps), 4.0), dpi=110, squeeze=False)
     for j, name in enumerate(maps):
@@ -470,13 +457,13 @@ def plot_energy_vs_tracking(path, records, fronts, study) -> None:
         ax.set_ylabel("battery energy per run (J)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_power_curve(path, curve) -> None:
     """The model's straight-line motion power, with and without the gearmotors' drag, against the
     published P3-DX measurement."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=110)
     v = [p["speed_m_s"] for p in curve]
     ax.plot(v, [p["published_w"] for p in curve], "k--", label="measured on a P3-DX: 0.29 + 7.4 v (Mei et al. 2006)")
@@ -486,7 +473,7 @@ def plot_power_curve(path, curve) -> None:
     ax.set_ylabel("motion power: the motors' battery draw (W)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -619,18 +606,8 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     t_start = time.perf_counter()
     study = Study(args)
-    with contextlib.ExitStack() as stack:
-        try:
-            stack.enter_context(backend_session(args.backend, args.jobs, args.address))
-            files = RunFiles.start(args.out, keep=["runs.jsonl", "physics.jsonl"] if args.resume else [])
-        except (BackendError, OutputError) as exc:
-            refuse(str(exc))
-
-        def kept() -> str:
-            return f"{files.describe()}; the same command with --resume goes on from {args.out}/"
-
-        with interruptible(kept):
-            return analyse_and_write(study, args, files, t_start)
+    with study_run(args, ["runs.jsonl", "physics.jsonl"]) as files:
+        return analyse_and_write(study, args, files, t_start)
 
 
 def analyse_and_write(study: Study, args, files, t_start: float) -> dict:
@@ -670,7 +647,7 @@ def analyse_and_write(study: Study, args, files, t_start: float) -> dict:
             "means": "time and energies: means over the successful runs; success rate over every run; tracking RMS "
                      "pooled over every run, tracking max the worst run's; contacts summed",
             "runs": len(rows), "simulations_driven": simulations, "backend": args.backend, "jobs": args.jobs,
-            "resumed": args.resume, "machine": _machine(),
+            "resumed": args.resume, "machine": machine(),
         },
     }
     # the stores now hold this run's records and no others

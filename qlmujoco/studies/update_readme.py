@@ -23,6 +23,7 @@ import re
 import sys
 from pathlib import Path as FilePath
 
+from . import commands
 from qlmujoco.files import write_text
 from qlmujoco.planners import DISPLAY_NAMES
 from qlmujoco.report import format_table, study_note
@@ -90,7 +91,7 @@ def fill(text: str, results: FilePath, source: str = "README.md") -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.update_readme", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=commands.prog("update_readme"), description=__doc__.splitlines()[0])
     ap.add_argument("--readme", type=FilePath, default=FilePath("README.md"), help="file to fill (default README.md)")
     ap.add_argument("--results", type=FilePath, default=FilePath("results"), help="results folder (default results)")
     ap.add_argument("--check", action="store_true", help="change nothing; exit 1 if a block is out of date")

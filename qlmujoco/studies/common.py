@@ -1,0 +1,173 @@
+"""What the resumable studies (energy, speed, scaling, the fleet) share: their option checks,
+the opening of a run (backend joined, output folder claimed, Ctrl-C caught, in that order), the
+record of the machine, and their figures' and tables' plumbing.
+
+The order in `study_run` is the point: a Ray cluster that does not answer, or an output folder
+that cannot be written, is refused in one line before anything on disk is touched; once the run
+has begun, Ctrl-C ends it with one line, exit 130, and the run store kept for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import platform
+from pathlib import Path as FilePath
+from typing import Iterator, Sequence
+
+from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse
+from qlmujoco.store import BACKENDS, BackendError, backend_session
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Bad arguments: one line on stderr and exit status 2 (no usage block, no traceback)."""
+
+    def error(self, message: str):
+        head, _, rest = message.partition(": ")
+        if head.startswith("argument ") and rest.startswith(head[len("argument "):].split("/")[0] + " "):
+            message = rest  # "argument --jobs: --jobs must be ..." says the option once
+        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
+
+
+def count(option: str, low: int = 1, allow_all: bool = False):
+    """An argparse ``type``: an integer >= ``low`` (or the word ``all`` where ``allow_all``)."""
+    kind = "an integer" + (" or 'all'" if allow_all else "")
+
+    def parse(text: str):
+        if allow_all and text == "all":
+            return "all"
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be {kind}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{option} must be at least {low}, got {value}")
+        return value
+
+    return parse
+
+
+def finite(option: str, low: float, high: float = math.inf, low_open: bool = True):
+    """An argparse ``type``: a finite float above ``low`` (or at it, unless ``low_open``), at most ``high``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or not (value > low if low_open else value >= low) or value > high:
+            bound = f"{'>' if low_open else '>='} {low:g}" + (f" and <= {high:g}" if math.isfinite(high) else "")
+            raise argparse.ArgumentTypeError(f"{option} must be a finite number {bound}, got {text!r}")
+        return value
+
+    return parse
+
+
+def add_run_options(ap: argparse.ArgumentParser, resume_help: str) -> None:
+    """``--jobs``, ``--resume``, ``--backend`` and ``--address``: how a study's jobs are run and resumed."""
+    ap.add_argument("--jobs", type=count("--jobs"), default=None, help="worker processes (default: every core)")
+    ap.add_argument("--resume", action="store_true", help=resume_help)
+    ap.add_argument("--backend", choices=BACKENDS, default="process", help="process pool (default) or Ray")
+    ap.add_argument("--address", default=None, help="Ray cluster to join (ray start --head); default: a local one")
+
+
+def check_run_options(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """What `add_run_options` cannot check alone: ``--address`` only with Ray."""
+    if args.address and args.backend != "ray":
+        ap.error("--address needs --backend ray")
+
+
+def check_maps(ap: argparse.ArgumentParser, names: Sequence[str], option: str = "--maps") -> None:
+    """Refuse an unknown, unreadable or over-budget map in one line, before any work."""
+    from qlmujoco import load_map
+    from qlmujoco.mdp import check_mdp_size
+
+    for name in names:
+        try:
+            check_mdp_size(load_map(name))
+        except ValueError as exc:  # MapError included
+            ap.error(f"{option}: {exc}")
+
+
+@contextlib.contextmanager
+def study_run(args: argparse.Namespace, stores: Sequence[str]) -> Iterator[RunFiles]:
+    """Join the backend, then claim ``args.out`` (keeping ``stores`` when ``args.resume``), then
+    run the body with Ctrl-C turned into one line and exit 130.
+
+    Args:
+        args: the study's options; ``out``, ``resume``, ``backend``, ``jobs`` and ``address`` are read.
+        stores: paths under ``args.out`` that a resumed run builds on (run stores, saved tables).
+
+    Yields:
+        The run's `RunFiles`: what the body writes is added to it, and ``finish`` lists it.
+    """
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(backend_session(args.backend, args.jobs, args.address))
+            files = RunFiles.start(args.out, keep=list(stores) if args.resume else [])
+        except (BackendError, OutputError) as exc:
+            refuse(str(exc))
+        resume_from = args.out / stores[0] if len(stores) == 1 else f"{args.out}/"
+
+        def kept() -> str:
+            return f"{files.describe()}; the same command with --resume goes on from {resume_from}"
+
+        with interruptible(kept):
+            yield files
+
+
+def load_average() -> list[float]:
+    """The 1, 5 and 15 minute load averages, rounded ([] where the system has none)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return []
+
+
+def describe_load() -> str:
+    """``load average 1.2 0.9 0.8``, for the lines that print a time."""
+    load = load_average()
+    return "load average " + (" ".join(f"{v:.1f}" for v in load) if load else "unknown")
+
+
+def machine() -> dict:
+    """The machine and the versions a study's numbers were measured with."""
+    import mujoco
+    import numba
+    import numpy as np
+
+    from qlmujoco import __version__
+
+    return {"platform": platform.platform(), "machine": platform.machine(), "processor": platform.processor(),
+            "cpu_count": os.cpu_count(), "python": platform.python_version(), "qlmujoco": __version__,
+            "numpy": np.__version__, "mujoco": mujoco.__version__, "numba": numba.__version__}
+
+
+def pyplot():
+    """matplotlib's pyplot on the off-screen Agg backend (imported only when a figure is drawn)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: FilePath, files: RunFiles | None = None, dpi: float | None = None) -> None:
+    """Write ``fig`` to ``path`` as PNG, whole or not at all, close it, and add it to ``files``."""
+    from qlmujoco.files import atomic_output
+
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png", **({} if dpi is None else {"dpi": dpi}))
+    pyplot().close(fig)
+    if files is not None:
+        files.add(path)
+
+
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    """A Markdown table: a header row, the separator, one line per row of cells."""
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
