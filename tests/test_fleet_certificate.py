@@ -1,5 +1,7 @@
 """The fleet's convergence certificate: exact greedy rollouts, the encounter set, forced-start repair."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,16 +11,8 @@ from qlmujoco.fleet.layout import N_ACTIONS, WAIT, parse_library
 from qlmujoco.fleet.rules import Rewards, n_states
 from qlmujoco.fleet.tasks import CARRY, RETURN, TO_BAY
 
-SMALL = """name: small
-floor: 0
-.S.
-a..
-.E.
-floor: 1
-b..
-.#.
-.E.
-"""
+SMALL = (Path(__file__).parent / "data" / "fleet_small.txt").read_text(encoding="utf-8")
+"""Two 3 x 3 floors: one bay, delivery points a (floor 0) and b (floor 1), one access channel."""
 
 
 @pytest.fixture(scope="module")

@@ -16,16 +16,8 @@ from qlmujoco.fleet.tasks import CARRY, DONE
 from qlmujoco.studies import library_multiagent as lm
 
 REPO = Path(__file__).resolve().parents[1]
-SMALL = """name: small
-floor: 0
-.S.
-a..
-.E.
-floor: 1
-b..
-.#.
-.E.
-"""
+SMALL = (Path(__file__).parent / "data" / "fleet_small.txt").read_text(encoding="utf-8")
+"""Two 3 x 3 floors: one bay, delivery points a (floor 0) and b (floor 1), one access channel."""
 
 
 def hand_run(steps, done, success) -> FleetRun:

@@ -1,23 +1,17 @@
 """Transfer (section 3.3.4.1), curriculum levels and budgets (Tables 4-6), learning on a small layout."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from qlmujoco.fleet import kernels, rules, train
+from qlmujoco.fleet import kernels, train
 from qlmujoco.fleet.executor import run_policy
 from qlmujoco.fleet.layout import RIGHT, load_library, parse_library
 from qlmujoco.fleet.tasks import Books, Task
 
-SMALL = """name: small
-floor: 0
-.S.
-a..
-.E.
-floor: 1
-b..
-.#.
-.E.
-"""
+SMALL = (Path(__file__).parent / "data" / "fleet_small.txt").read_text(encoding="utf-8")
+"""Two 3 x 3 floors: one bay, delivery points a (floor 0) and b (floor 1), one access channel."""
 
 
 @pytest.fixture(scope="module")
