@@ -17,6 +17,9 @@ the CPU time is the fairer figure), real-time factor = simulated time / time of 
 * physics alone: the same number of ``mj_step`` calls, in chunks of one control period, with
   constant wheel commands (turning in place at the start cell), and the closed loop's speed as a
   share of it (floor 75 %);
+* all of the above timed in rounds, each round running every workload once in turn, so that a
+  shared machine's drifting speed reaches each alike; the share is the median of the rounds' own
+  ratios;
 * the controller's cost: its calls alone (the run's recorded poses replayed through a fresh
   controller) as a share of the physics time.
 
@@ -61,19 +64,16 @@ def targets_in_order_path(grid_map, start: Pose):
 
 
 def physics_only(model, start_xy_yaw, steps: int, nsub: int, left: float, right: float) -> float:
-    """Wall time (s) of ``steps`` physics steps in chunks of ``nsub``, wheel commands held constant.
-    MuJoCo's own step timer (s per step) is left in ``physics_only.step_timer``."""
+    """Run ``steps`` physics steps in chunks of ``nsub``, wheel commands held constant; returns
+    MuJoCo's own step timer (s per step)."""
     data = mujoco.MjData(model)
     set_robot_pose(model, data, *start_xy_yaw)
     data.ctrl[model.actuator(LEFT_ACTUATOR).id] = left
     data.ctrl[model.actuator(RIGHT_ACTUATOR).id] = right
-    t0 = time.perf_counter()
     for _ in range(steps // nsub):
         mujoco.mj_step(model, data, nstep=nsub)
-    wall = time.perf_counter() - t0
     timer = data.timer[mujoco.mjtTimer.mjTIMER_STEP]
-    physics_only.step_timer = timer.duration / max(timer.number, 1)
-    return wall
+    return timer.duration / max(timer.number, 1)
 
 
 def controller_only(path, grid_map, result) -> float:
@@ -110,15 +110,21 @@ def _old_contacts(model) -> None:
     model.opt.impratio = 1.0
 
 
-def _timed(fn, repeats: int) -> tuple[list[float], list[float], object]:
-    """(wall times, CPU times, last result) of ``repeats`` calls."""
-    walls, cpus, out = [], [], None
+def _interleaved(workloads: dict, repeats: int) -> dict:
+    """{name: (wall times, CPU times, last result)} of ``repeats`` rounds, each round calling
+    every workload once in turn. On a machine whose speed drifts (a shared host), interleaving
+    puts the drift into every workload alike, so ratios taken within a round stay fair."""
+    out = {name: ([], [], None) for name in workloads}
     for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        out = fn()
-        cpus.append(time.process_time() - c0)
-        walls.append(time.perf_counter() - w0)
-    return walls, cpus, out
+        for name, fn in workloads.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            result = fn()
+            cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+            walls, cpus, _ = out[name]
+            walls.append(wall)
+            cpus.append(cpu)
+            out[name] = (walls, cpus, result)
+    return out
 
 
 def _relative(a: float, b: float) -> float:
@@ -143,13 +149,23 @@ def bench(repeats: int = 5) -> None:
         ("+ firmware drive loop (ramps every step, latency): the whole model", full, DriveLoop()),
     ]
     result = simulate(grid_map, path, VectorFieldController(), model=full)  # warm-up
+    nsub = int(round(result.control_dt / full.opt.timestep))
+    spin = VectorFieldController().robot.wheel_speeds(0.0, 1.2)
+    workloads = {name: (lambda model=model, loop=loop: simulate(grid_map, path, VectorFieldController(), model=model,
+                                                                drive_loop=loop))
+                 for name, model, loop in variants}
+    workloads["per_step"] = lambda: simulate(grid_map, path, VectorFieldController(), model=full, stepping="per_step")
+    alone = {"no tyre scrub": old, "whole model": full}
+    for name, model in alone.items():
+        workloads[name] = lambda model=model: physics_only(model, (x0, y0, path.start.yaw), result.steps, nsub, *spin)
+    timed = _interleaved(workloads, repeats)
     print(f"physics   lars_map1, {path.forward_moves} moves from {path.start}, targets in order, vector field, "
-          f"{full.opt.timestep * 1e3:g} ms steps, {1 / result.control_dt:g} Hz control; medians of {repeats} runs, "
-          "wall clock and CPU time (the machine is shared: the CPU figure is the fairer one)")
+          f"{full.opt.timestep * 1e3:g} ms steps, {1 / result.control_dt:g} Hz control; medians of {repeats} rounds, "
+          "each round running every line below once in turn; wall clock and CPU time (the machine is shared: the "
+          "CPU figure is the fairer one)")
     previous = None
     for name, model, loop in variants:
-        walls, cpus, r = _timed(lambda: simulate(grid_map, path, VectorFieldController(), model=model,
-                                                 drive_loop=loop), repeats)
+        walls, cpus, r = timed[name]
         wall, cpu = float(np.median(walls)), float(np.median(cpus))
         per_step = 1e6 * cpu / r.steps
         cost = "" if previous is None else f", +{per_step - previous:.1f} us/step"
@@ -157,26 +173,25 @@ def bench(repeats: int = 5) -> None:
         print(f"          {name}: {r.time / wall:.0f}x real time wall, {r.time / cpu:.0f}x CPU "
               f"({per_step:.1f} us CPU per step{cost}){mark(r.time / cpu, floor) if floor else ''}")
         previous = per_step
-    result, whole_cpu = r, cpu
-    walls, cpus, reference = _timed(lambda: simulate(grid_map, path, VectorFieldController(), model=full,
-                                                     stepping="per_step"), repeats)
+    result, whole_cpus = r, timed[variants[-1][0]][1]
+    walls, cpus, reference = timed["per_step"]
     print(f"          the whole model stepped one physics step per MuJoCo call (the former stepping): "
           f"{reference.time / np.median(walls):.0f}x real time wall, {reference.time / np.median(cpus):.0f}x CPU "
           f"({1e6 * np.median(cpus) / reference.steps:.1f} us CPU per step)")
-    nsub = int(round(result.control_dt / full.opt.timestep))
-    spin = VectorFieldController().robot.wheel_speeds(0.0, 1.2)
-    for name, model in (("no tyre scrub", old), ("whole model", full)):
-        walls, cpus, _ = _timed(lambda: physics_only(model, (x0, y0, path.start.yaw), result.steps, nsub, *spin),
-                                repeats)
-        phys = float(np.median(cpus))
+    for name in alone:
+        walls, cpus, step_timer = timed[name]
         print(f"          physics steps alone, {name} (mj_step, nstep={nsub}, turning in place): "
-              f"{result.time / np.median(walls):.0f}x wall, {result.time / phys:.0f}x CPU "
-              f"({1e6 * phys / result.steps:.1f} us per step; MuJoCo's step timer "
-              f"{1e6 * physics_only.step_timer:.1f} us)")
-    share = phys / whole_cpu
+              f"{result.time / np.median(walls):.0f}x wall, {result.time / np.median(cpus):.0f}x CPU "
+              f"({1e6 * np.median(cpus) / result.steps:.1f} us per step; MuJoCo's step timer "
+              f"{1e6 * step_timer:.1f} us)")
+    phys_cpus = timed["whole model"][1]
+    phys = float(np.median(phys_cpus))
+    rounds = [a / b for a, b in zip(phys_cpus, whole_cpus)]
+    share = float(np.median(rounds))
     print(f"          the whole model's closed loop runs at {100 * share:.0f} % of the speed of its physics steps "
-          f"alone (CPU, medians of this run); floor {100 * PHYSICS_SHARE_FLOOR:.0f} %"
-          + ("" if share >= PHYSICS_SHARE_FLOOR else "  << UNDER THE FLOOR"))
+          f"alone (CPU; median over the rounds of each round's ratio, {100 * min(rounds):.0f} to "
+          f"{100 * max(rounds):.0f} %; ratio of the medians {100 * phys / float(np.median(whole_cpus)):.0f} %); "
+          f"floor {100 * PHYSICS_SHARE_FLOOR:.0f} %" + ("" if share >= PHYSICS_SHARE_FLOOR else "  << UNDER THE FLOOR"))
     worst = max(TOUR_METRICS, key=lambda k: _relative(getattr(result, k), getattr(reference, k)))
     gap = _relative(getattr(result, worst), getattr(reference, worst))
     print(f"          one MuJoCo call per control period against one per physics step: every metric of the tour "
