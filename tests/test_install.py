@@ -70,7 +70,10 @@ def test_the_console_script_lists_every_command_and_runs_one(installed, tmp_path
     assert out.returncode == 0, out.stderr
     listed = [line.split()[0] for line in out.stdout.splitlines() if line.startswith("  ")]
     assert listed == list(COMMANDS)
-    assert _run(venv / "bin" / "python", "-m", "qlmujoco", "--help", cwd=tmp_path).stdout == out.stdout
+    # the same list from `python -m qlmujoco`, whose usage line names it as typed
+    as_module = _run(venv / "bin" / "python", "-m", "qlmujoco", "--help", cwd=tmp_path).stdout
+    assert out.stdout.startswith("usage: qlmujoco NAME") and as_module.startswith("usage: python -m qlmujoco NAME")
+    assert as_module.splitlines()[1:] == out.stdout.splitlines()[1:]
     bad = _run(script, "no_such_command", cwd=tmp_path)
     assert bad.returncode == 2 and "unknown command 'no_such_command'" in bad.stderr
     # A tiny command: the installed package (not the checkout) loads a shipped map and the robot
@@ -86,3 +89,4 @@ def test_the_console_script_lists_every_command_and_runs_one(installed, tmp_path
     assert load.returncode == 0 and int(load.stdout) > 1, load.stderr
     study = _run(script, "lars_map1", "--help", cwd=tmp_path)
     assert study.returncode == 0 and "--seeds" in study.stdout, study.stderr
+    assert study.stdout.startswith("usage: qlmujoco lars_map1 "), study.stdout  # named as typed
