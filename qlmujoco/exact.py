@@ -31,6 +31,23 @@ from .mdp import MDP
 
 
 @numba.njit(cache=True)
+def walk_back_actions(parent, parent_action, s0, goal):
+    """The actions from state ``s0`` to ``goal`` along a search tree: ``parent[s]`` is the state
+    before ``s`` and ``parent_action[s]`` the action taken there (int8, in order from ``s0``)."""
+    count = 0
+    s = goal
+    while s != s0:
+        s = parent[s]
+        count += 1
+    actions = np.empty(count, dtype=np.int8)
+    s = goal
+    for i in range(count - 1, -1, -1):
+        actions[i] = parent_action[s]
+        s = parent[s]
+    return actions
+
+
+@numba.njit(cache=True)
 def _optimal_actions(next_state, collision, terminal, s0, forward_cost, turn_cost):
     """Dijkstra from ``s0`` to the nearest terminal state. Returns (actions, cost); actions is
     empty and cost inf when no terminal state is reachable; ValueError when ``s0`` lies outside
@@ -63,17 +80,7 @@ def _optimal_actions(next_state, collision, terminal, s0, forward_cost, turn_cos
                 heapq.heappush(heap, (d2, np.int64(s2)))
     if goal < 0:
         return np.empty(0, dtype=np.int8), np.inf
-    count = 0
-    s = goal
-    while s != s0:
-        s = parent[s]
-        count += 1
-    actions = np.empty(count, dtype=np.int8)
-    s = goal
-    for i in range(count - 1, -1, -1):
-        actions[i] = parent_action[s]
-        s = parent[s]
-    return actions, dist[goal]
+    return walk_back_actions(parent, parent_action, s0, goal), dist[goal]
 
 
 def optimal_actions(mdp: MDP, s0: int) -> tuple[np.ndarray, float]:

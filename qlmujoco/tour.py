@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
+from .exact import walk_back_actions
 from .grid import HEADING_DCOL, HEADING_DROW, GridMap
 from .mdp import N_HEADINGS, RewardWeights
 from .path import Path, Pose, path_from_actions
@@ -107,21 +108,6 @@ def pose_dijkstra(obstacles, row, col, heading, forward_cost, turn_cost):
                 action[s2] = a
                 heapq.heappush(heap, (d2, np.int64(s2)))
     return dist, parent, action
-
-
-@numba.njit(cache=True)
-def _walk_back(parent, action, s0, goal):
-    n = 0
-    s = goal
-    while s != s0:
-        s = parent[s]
-        n += 1
-    out = np.empty(n, dtype=np.int8)
-    s = goal
-    for i in range(n - 1, -1, -1):
-        out[i] = action[s]
-        s = parent[s]
-    return out
 
 
 @numba.njit(cache=True)
@@ -334,7 +320,7 @@ def plan_tour(planner: TourPlanner, start: Pose) -> Path:
             dist, parent, action = pose_dijkstra(grid_map.obstacles, r, c, order[n - 1][1], w.forward_cost,
                                                  w.turn_cost)
             pose0 = int(poses[4 * order[n - 1][0] + order[n - 1][1]])
-        pieces.append(_walk_back(parent, action, pose0, goal))
+        pieces.append(walk_back_actions(parent, action, pose0, goal))
     actions = np.concatenate(pieces) if pieces else np.empty(0, dtype=np.int8)
     path = path_from_actions(grid_map, start, actions, "tour")
     return _stop_at_last_target(grid_map, path)
