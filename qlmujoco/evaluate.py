@@ -59,7 +59,7 @@ def evaluate_planner(
     rows, paths = [], []
     for start in starts:
         path, ms = time_plan(plan, start, repeats)
-        m = path_metrics(path, grid_map.cell_size, weights)
+        m = path_metrics(path, grid_map.cell_size, weights, obstacles=grid_map.obstacles)
         rows.append(
             {
                 "planner": name,

@@ -11,6 +11,11 @@ a 16 x 10 map with 4 targets).
 `optimal_costs` gives the same minimum for every state at once: one Dijkstra pass backwards from
 the terminal states over the reversed state graph (every start of a study in one pass).
 
+On an 8-move MDP (`qlmujoco.diagonal`), whose forward cost depends on the move (sqrt(2) for a
+diagonal, plus the near-obstacle penalty), both searches read the MDP's ``action_cost`` table
+instead of the two constants (`_optimal_actions_table`, `_optimal_costs_table`: the same
+Dijkstra with the per-action cost).
+
 `value_iteration` computes the optimal discounted Q-function of the same tables, the fixed point
 Q-learning converges to.
 
@@ -91,6 +96,8 @@ def optimal_actions(mdp: MDP, s0: int) -> tuple[np.ndarray, float]:
     """
     if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
         raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
+    if mdp.action_cost is not None:
+        return _optimal_actions_table(mdp.next_state, mdp.collision, mdp.terminal, int(s0), mdp.action_cost)
     return _optimal_actions(
         mdp.next_state, mdp.collision, mdp.terminal, int(s0), mdp.weights.forward_cost, mdp.weights.turn_cost
     )
@@ -146,6 +153,8 @@ def optimal_costs(mdp: MDP) -> np.ndarray:
     inf where none is reachable. ``optimal_costs(mdp)[s0]`` equals ``optimal_actions(mdp, s0)[1]``."""
     if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
         raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
+    if mdp.action_cost is not None:
+        return _optimal_costs_table(mdp.next_state, mdp.collision, mdp.terminal, mdp.action_cost)
     return _optimal_costs(mdp.next_state, mdp.collision, mdp.terminal, mdp.weights.forward_cost,
                           mdp.weights.turn_cost)
 
@@ -170,3 +179,85 @@ def value_iteration(mdp: MDP, gamma: float = 0.99, tol: float = 1e-9, max_iterat
             return q
         v = v_new
     raise RuntimeError(f"value iteration did not converge to {tol} in {max_iterations} iterations")
+
+
+# ----------------------------------------------------------------------------------------------
+# The same searches with a per-action cost table (the 8-move model's `MDP.action_cost`)
+
+
+@numba.njit(cache=True)
+def _optimal_actions_table(next_state, collision, terminal, s0, cost):
+    """`_optimal_actions` with the cost of action ``a`` in state ``s`` read from ``cost[s, a]``."""
+    n, n_actions = next_state.shape
+    if not 0 <= s0 < n:
+        raise ValueError("optimal_actions: start state outside the MDP's tables")
+    dist = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    parent_action = np.zeros(n, dtype=np.int8)
+    dist[s0] = 0.0
+    heap = [(0.0, np.int64(s0))]
+    goal = -1
+    while len(heap) > 0:
+        d, s = heapq.heappop(heap)
+        if d > dist[s]:
+            continue
+        if terminal[s]:
+            goal = s
+            break
+        for a in range(n_actions):
+            if collision[s, a]:
+                continue
+            s2 = next_state[s, a]
+            d2 = d + cost[s, a]
+            if d2 < dist[s2]:
+                dist[s2] = d2
+                parent[s2] = s
+                parent_action[s2] = a
+                heapq.heappush(heap, (d2, np.int64(s2)))
+    if goal < 0:
+        return np.empty(0, dtype=np.int8), np.inf
+    return walk_back_actions(parent, parent_action, s0, goal), dist[goal]
+
+
+@numba.njit(cache=True)
+def _optimal_costs_table(next_state, collision, terminal, cost):
+    """`_optimal_costs` with the cost of action ``a`` in state ``s`` read from ``cost[s, a]``."""
+    n, n_actions = next_state.shape
+    indegree = np.zeros(n + 1, dtype=np.int64)
+    for s in range(n):
+        if terminal[s]:
+            continue
+        for a in range(n_actions):
+            if not collision[s, a]:
+                indegree[next_state[s, a] + 1] += 1
+    offsets = np.cumsum(indegree)
+    fill = offsets[:-1].copy()
+    pred = np.empty(offsets[-1], dtype=np.int32)
+    pred_cost = np.empty(offsets[-1], dtype=np.float64)
+    for s in range(n):
+        if terminal[s]:
+            continue
+        for a in range(n_actions):
+            if not collision[s, a]:
+                t = next_state[s, a]
+                pred[fill[t]] = s
+                pred_cost[fill[t]] = cost[s, a]
+                fill[t] += 1
+    dist = np.full(n, np.inf)
+    heap = [(0.0, np.int64(0))]
+    heap.pop()
+    for s in range(n):
+        if terminal[s]:
+            dist[s] = 0.0
+            heap.append((0.0, np.int64(s)))
+    while len(heap) > 0:
+        d, t = heapq.heappop(heap)
+        if d > dist[t]:
+            continue
+        for i in range(offsets[t], offsets[t + 1]):
+            s = pred[i]
+            d2 = d + pred_cost[i]
+            if d2 < dist[s]:
+                dist[s] = d2
+                heapq.heappush(heap, (d2, np.int64(s)))
+    return dist

@@ -17,11 +17,13 @@ from .mdp import FORWARD, LEFT, RIGHT, N_HEADINGS
 
 @dataclass(frozen=True)
 class Pose:
-    """A grid pose: cell (row, col) and heading (0 +x, 1 +y, 2 -x, 3 -y)."""
+    """A grid pose: cell (row, col) and heading (0 +x, 1 +y, 2 -x, 3 -y); with ``n_headings`` 8
+    (the 8-move model, `qlmujoco.diagonal`) heading h faces h * 45 degrees (0 +x, 2 +y, 4 -x, 6 -y)."""
 
     row: int
     col: int
     heading: int
+    n_headings: int = 4
 
     @property
     def cell(self) -> tuple[int, int]:
@@ -30,7 +32,7 @@ class Pose:
     @property
     def yaw(self) -> float:
         """Heading in radians in the world frame (0 faces +x, counter-clockwise positive)."""
-        return self.heading * np.pi / 2
+        return self.heading * np.pi / 2 if self.n_headings == 4 else self.heading * (2 * np.pi / self.n_headings)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,12 +99,24 @@ def follow_actions(grid_map: GridMap, start: Pose, actions) -> tuple[np.ndarray,
         (poses (n + 1, 3), visited bit set, number of blocked forward moves).
     """
     row, col, heading = start.row, start.col, start.heading
+    n_headings = start.n_headings
+    if n_headings == 8:
+        from .search import DCOL8, DROW8, can_step8
     k = grid_map.target_index((row, col))
     visited = 0 if k is None else 1 << k
     collisions = 0
     poses = [(row, col, heading)]
     for a in actions:
-        if a == FORWARD:
+        if a == FORWARD and n_headings == 8:  # no corner cutting (`search.can_step8`)
+            nxt = (row + int(DROW8[heading]), col + int(DCOL8[heading]))
+            if can_step8(grid_map.obstacles, row, col, heading):
+                row, col = nxt
+                k = grid_map.target_index(nxt)
+                if k is not None:
+                    visited |= 1 << k
+            else:
+                collisions += 1
+        elif a == FORWARD:
             nxt = (row + HEADING_DROW[heading], col + HEADING_DCOL[heading])
             if grid_map.is_free(nxt):
                 row, col = nxt
@@ -112,9 +126,9 @@ def follow_actions(grid_map: GridMap, start: Pose, actions) -> tuple[np.ndarray,
             else:
                 collisions += 1
         elif a == LEFT:
-            heading = (heading + 1) % N_HEADINGS
+            heading = (heading + 1) % n_headings
         elif a == RIGHT:
-            heading = (heading - 1) % N_HEADINGS
+            heading = (heading - 1) % n_headings
         else:
             raise ValueError(f"unknown action {int(a)} (0 forward, 1 left, 2 right)")
         poses.append((row, col, heading))
@@ -125,8 +139,10 @@ def path_from_actions(grid_map: GridMap, start: Pose, actions, planner: str = "m
     """A `Path` from an explicit action list, with its outcome checked on the map."""
     if not grid_map.is_free(start.cell):
         raise ValueError(f"start cell {start.cell} is not a free cell of {grid_map.name}")
-    if start.heading not in range(N_HEADINGS):
-        raise ValueError(f"start heading must be 0..3, got {start.heading!r}")
+    if start.n_headings not in (N_HEADINGS, 8):
+        raise ValueError(f"a pose has 4 or 8 headings, got {start.n_headings!r}")
+    if start.heading not in range(start.n_headings):
+        raise ValueError(f"start heading must be 0..{start.n_headings - 1}, got {start.heading!r}")
     actions = np.asarray(actions, dtype=np.int8).reshape(-1)
     poses, visited, collisions = follow_actions(grid_map, start, actions)
     failure = None

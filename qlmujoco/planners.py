@@ -11,6 +11,12 @@
   of the path.
 * ``optimal``: the exact minimum of the cost the reward encodes (`exact.optimal_actions`).
 
+On an 8-move MDP (`qlmujoco.diagonal`) every planner plans on the same action set: ``ql`` and
+``optimal`` on its tables, the greedy baselines along 8-connected legs (`search.shortest_path8`: no
+corner cutting; Dijkstra and A* shortest in length, a diagonal sqrt(2) cells; BFS fewest moves)
+driven with 45-degree turns (`diagonal.drive_cells8`). Start poses then have 8 headings
+(``Pose(row, col, heading, 8)``).
+
 `planners_for` prepares all of them for one map, so that planning time excludes table loading and
 graph building.
 """
@@ -27,7 +33,8 @@ from .grid import GridMap
 from .mdp import MDP, N_HEADINGS
 from .path import Path, Pose
 from .qlearning import ROLLOUT_COLLISION, ROLLOUT_OK, ROLLOUT_REASONS, check_q_shape, greedy_rollout
-from .search import DCOL, DROW, SEARCHES, shortest_path
+from .diagonal import drive_cells8
+from .search import DCOL, DROW, SEARCHES, SEARCHES8, shortest_path
 
 Planner = Callable[[Pose], Path]
 PLANNER_NAMES = ("ql", "dijkstra", "astar", "bfs", "optimal")
@@ -35,11 +42,14 @@ DISPLAY_NAMES = {"ql": "QL", "dijkstra": "Dijkstra", "astar": "A*", "bfs": "BFS"
                  "tour": "Tour"}
 
 
-def _cut_off(grid_map: GridMap, start: Pose) -> str | None:
+def _cut_off(grid_map: GridMap, start: Pose, n_headings: int = N_HEADINGS) -> str | None:
     if not grid_map.is_free(start.cell):
         raise ValueError(f"start cell {start.cell} is not a free cell of {grid_map.name}")
-    if start.heading not in range(N_HEADINGS):
-        raise ValueError(f"start heading must be 0..3, got {start.heading}")
+    if start.n_headings != n_headings:
+        raise ValueError(f"start pose has {start.n_headings} headings, the {n_headings}-move planner needs "
+                         f"Pose(row, col, heading, {n_headings})")
+    if start.heading not in range(n_headings):
+        raise ValueError(f"start heading must be 0..{n_headings - 1}, got {start.heading}")
     if not grid_map.in_target_region(start.cell):
         return f"start cell {start.cell} is cut off from the targets"
     return None
@@ -51,29 +61,29 @@ def _failed(planner: str, start: Pose, reason: str) -> Path:
 
 
 @numba.njit(cache=True)
-def _poses_of_states(states, n_masks, cols):
+def _poses_of_states(states, n_masks, cols, n_headings=N_HEADINGS):
     """(row, col, heading) of each dense state index."""
     poses = np.empty((states.shape[0], 3), dtype=np.int64)
     for i in range(states.shape[0]):
         cell_heading = states[i] // n_masks
-        poses[i, 0] = cell_heading // N_HEADINGS // cols
-        poses[i, 1] = cell_heading // N_HEADINGS % cols
-        poses[i, 2] = cell_heading % N_HEADINGS
+        poses[i, 0] = cell_heading // n_headings // cols
+        poses[i, 1] = cell_heading // n_headings % cols
+        poses[i, 2] = cell_heading % n_headings
     return poses
 
 
 def _path_from_states(mdp: MDP, planner: str, start: Pose, actions, states, collisions, failure) -> Path:
-    poses = _poses_of_states(states, mdp.n_masks, mdp.grid_map.cols)
+    poses = _poses_of_states(states, mdp.n_masks, mdp.grid_map.cols, mdp.n_headings)
     return Path(planner, start, actions, poses, int(states[-1]) % mdp.n_masks, collisions, failure)
 
 
 @numba.njit(cache=True)
-def _ql_rollout(next_state, collision, terminal, q, s0, max_steps, n_masks, cols):
+def _ql_rollout(next_state, collision, terminal, q, s0, max_steps, n_masks, cols, n_headings=N_HEADINGS):
     """Greedy rollout of ``q`` from ``s0`` in one compiled call: (actions, poses, final state, status)."""
     states = np.empty(max_steps + 1, dtype=np.int64)
     actions = np.empty(max_steps, dtype=np.int8)
     n, status = greedy_rollout(next_state, collision, terminal, q, s0, max_steps, states, actions)
-    return actions[:n].copy(), _poses_of_states(states[: n + 1], n_masks, cols), states[n], status
+    return actions[:n].copy(), _poses_of_states(states[: n + 1], n_masks, cols, n_headings), states[n], status
 
 
 def plan_ql(mdp: MDP, q: np.ndarray, start: Pose, max_steps: int = 200) -> Path:
@@ -87,12 +97,12 @@ def plan_ql(mdp: MDP, q: np.ndarray, start: Pose, max_steps: int = 200) -> Path:
     check_q_shape(mdp, q)
     if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
         raise ValueError(f"max_steps must be an integer of at least 1, got {max_steps!r}")
-    reason = _cut_off(mdp.grid_map, start)
+    reason = _cut_off(mdp.grid_map, start, mdp.n_headings)
     if reason:
         return _failed("ql", start, reason)
     s0 = mdp.start_state(start.row, start.col, start.heading)
     actions, poses, final, status = _ql_rollout(
-        mdp.next_state, mdp.collision, mdp.terminal, q, s0, max_steps, mdp.n_masks, mdp.grid_map.cols
+        mdp.next_state, mdp.collision, mdp.terminal, q, s0, max_steps, mdp.n_masks, mdp.grid_map.cols, mdp.n_headings
     )
     failure = None if status == ROLLOUT_OK else ROLLOUT_REASONS[status]
     return Path("ql", start, actions, poses, int(final) % mdp.n_masks, int(status == ROLLOUT_COLLISION), failure)
@@ -179,24 +189,26 @@ def drive_cells(cells, heading):
     return actions[:m].copy(), poses[: m + 1].copy()
 
 
-def plan_greedy(grid_map: GridMap, start: Pose, search: str = "dijkstra") -> Path:
-    """The greedy nearest-target baseline, legs found by ``search`` (``dijkstra``, ``astar``, ``bfs``)."""
+def plan_greedy(grid_map: GridMap, start: Pose, search: str = "dijkstra", moves: int = 4) -> Path:
+    """The greedy nearest-target baseline, legs found by ``search`` (``dijkstra``, ``astar``, ``bfs``),
+    4-connected, or 8-connected with ``moves=8`` (then ``start`` has 8 headings)."""
     if search not in SEARCHES:
         raise ValueError(f"unknown search {search!r}; choose from {sorted(SEARCHES)}")
-    reason = _cut_off(grid_map, start)
+    reason = _cut_off(grid_map, start, moves)
     if reason:
         return _failed(search, start, reason)
     targets = np.asarray(grid_map.targets, dtype=np.int64)
-    cells, ok = _greedy_tour(SEARCHES[search], grid_map.obstacles, targets, start.row, start.col)
+    method = SEARCHES[search] if moves == 4 else SEARCHES8[search]
+    cells, ok = _greedy_tour(method, grid_map.obstacles, targets, start.row, start.col)
     if not ok:
         return _failed(search, start, "a target cannot be reached")
-    actions, poses = drive_cells(cells, start.heading)
+    actions, poses = drive_cells(cells, start.heading) if moves == 4 else drive_cells8(cells, start.heading)
     return Path(search, start, actions, poses, (1 << grid_map.n_targets) - 1, 0, None)
 
 
 def plan_optimal(mdp: MDP, start: Pose) -> Path:
     """The minimum-cost path from ``start`` under the MDP's reward weights."""
-    reason = _cut_off(mdp.grid_map, start)
+    reason = _cut_off(mdp.grid_map, start, mdp.n_headings)
     if reason:
         return _failed("optimal", start, reason)
     s0 = mdp.start_state(start.row, start.col, start.heading)
@@ -218,6 +230,6 @@ def planners_for(mdp: MDP, q: np.ndarray | None = None, max_steps: int = 200) ->
         check_q_shape(mdp, q)
         out["ql"] = lambda start: plan_ql(mdp, q, start, max_steps)
     for search in ("dijkstra", "astar", "bfs"):
-        out[search] = lambda start, search=search: plan_greedy(mdp.grid_map, start, search)
+        out[search] = lambda start, search=search: plan_greedy(mdp.grid_map, start, search, mdp.moves)
     out["optimal"] = lambda start: plan_optimal(mdp, start)
     return out

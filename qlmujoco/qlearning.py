@@ -146,6 +146,7 @@ class TrainingResult:
         lengths: int32 (episodes,), the actions of each training episode; None for a table read
             by `load_table`.
         check_seconds: wall time spent in the convergence checks, s (0 for a loaded table).
+        moves: the MDP's action model, 4 or 8 (`qlmujoco.diagonal`); in the metadata only when 8.
     """
 
     q: np.ndarray
@@ -160,6 +161,7 @@ class TrainingResult:
     starts: np.ndarray | None = field(default=None)
     lengths: np.ndarray | None = field(default=None)
     check_seconds: float = 0.0
+    moves: int = 4
 
     @property
     def episodes_run(self) -> int:
@@ -180,7 +182,7 @@ class TrainingResult:
             "seed": self.seed,
             "version": self.version,
             "checks": [list(c) for c in self.checks],
-        }
+        } | ({} if self.moves == 4 else {"moves": self.moves})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -384,6 +386,9 @@ def greedy_outcomes(mdp: MDP, q: np.ndarray, with_cost: bool = False) -> tuple[n
         succeeds exactly when ``0 <= steps[s] <= m``.
     """
     check_q_shape(mdp, q)
+    if with_cost and mdp.action_cost is not None:
+        raise ValueError("greedy_outcomes(with_cost=True) prices the 4-move model's actions; for an 8-move MDP "
+                         "price paths with metrics.path_metrics")
     steps, cost = _greedy_outcomes(mdp.next_state, mdp.collision, mdp.terminal, q, mdp.weights.forward_cost,
                                    mdp.weights.turn_cost, with_cost)
     return steps, (cost if with_cost else None)
@@ -473,6 +478,7 @@ def train(mdp: MDP, config: QLearningConfig | str = "lars2023", seed: int = 0, p
         map_name=mdp.grid_map.name,
         seed=seed,
         version=__version__,
+        moves=mdp.moves,
     )
 
 
@@ -597,6 +603,8 @@ def _mismatches(meta: dict, q: np.ndarray, mdp: MDP) -> list[str]:
         )
     if meta["weights"] != mdp.weights.to_dict():
         problems.append(f"reward weights: table {meta['weights']}, MDP {mdp.weights.to_dict()}")
+    if meta.get("moves", 4) != mdp.moves:
+        problems.append(f"moves: table trained on the {meta.get('moves', 4)}-move model, MDP {mdp.moves}")
     if q.shape != (mdp.n_states, N_ACTIONS):
         problems.append(f"shape: table {q.shape}, MDP {(mdp.n_states, N_ACTIONS)}")
     return problems
@@ -628,6 +636,7 @@ def load_table(path: str | os.PathLike, mdp: MDP) -> TrainingResult:
             map_name=meta["map_name"],
             seed=meta["seed"],
             version=meta["version"],
+            moves=meta.get("moves", 4),
         )
     except (TypeError, ValueError) as exc:
         raise TableFileError(f"{path}: Q-table metadata does not describe a training run ({exc})") from None

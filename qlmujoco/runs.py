@@ -45,12 +45,12 @@ PATH_FIELDS = ("planned_ok", "plan_failure", "forward_moves", "path_length_m", "
                "turn_actions", "in_place_turns", "corner_turns")
 """The planned path's fields; ``in_place_turns`` + ``corner_turns`` = ``turns`` (`metrics.turn_kinds`)."""
 SPEC_FIELDS = ("key", "map", "planner", "controller", "row", "col", "heading", "seed", "turn_penalty",
-               "forward_cost", "turn_cost", "variant")
+               "forward_cost", "turn_cost", "variant", "moves")
 RECORD_FIELDS = SPEC_FIELDS + PATH_FIELDS + SIM_FIELDS
 """The fields of a run's record (besides its ``digest``)."""
 
 
-RUN_MODULES = ("grid", "mdp", "qlearning", "search", "exact", "planners", "tour", "path", "metrics", "scene", "robot",
+RUN_MODULES = ("grid", "mdp", "diagonal", "qlearning", "search", "exact", "planners", "tour", "path", "metrics", "scene", "robot",
                "control", "energy", "drive", "simulate", "batch", "runs")
 """The modules of qlmujoco whose code a run's record depends on (map to record)."""
 
@@ -88,6 +88,8 @@ class RunSpec:
         seed: the Q-table's training seed.
         params: model parameters, JSON of `batch.resolve_params` (every value, not only overrides).
         variant: a label of the model parameters (``"nominal"``, ``"rolling_resistance x0.5"``).
+        moves: the action model, 4 (orthogonal) or 8 (with diagonals, `qlmujoco.diagonal`; the
+            start heading then counts in 45 degrees).
     """
 
     map_name: str
@@ -101,12 +103,15 @@ class RunSpec:
     seed: int = 0
     params: str = "{}"
     variant: str = "nominal"
+    moves: int = 4
     key: str = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.planner not in SPEC_PLANNERS:
             raise ValueError(f"unknown planner {self.planner!r}; choose from {list(SPEC_PLANNERS)}")
         check_controller(self.controller)
+        if self.moves not in (4, 8) or (self.moves == 8 and self.planner == "tour"):
+            raise ValueError(f"moves must be 4 or 8 (8 not with the tour planner), got {self.moves!r} for {self.planner!r}")
         inputs = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "key"}
         blob = json.dumps([CODE_HASH, inputs], sort_keys=True, default=list)
         object.__setattr__(self, "key", hashlib.sha256(blob.encode()).hexdigest()[:24])
@@ -117,7 +122,7 @@ class RunSpec:
 
     @property
     def pose(self) -> Pose:
-        return Pose(*self.start)
+        return Pose(*self.start, self.moves)
 
     def describe(self) -> dict:
         """The spec's columns of a record (`SPEC_FIELDS`)."""
@@ -125,19 +130,19 @@ class RunSpec:
         return {"key": self.key, "map": self.map_name, "planner": self.planner, "controller": self.controller,
                 "row": self.start[0], "col": self.start[1], "heading": self.start[2], "seed": self.seed,
                 "turn_penalty": -w.turn, "forward_cost": w.forward_cost, "turn_cost": w.turn_cost,
-                "variant": self.variant}
+                "variant": self.variant, "moves": self.moves}
 
 
 def make_spec(grid_map: GridMap, planner: str, controller: str, start: Pose | tuple, weights: RewardWeights, *,
               schedule: str = "lars2023", episodes: int | None = None, seed: int = 0,
-              params: Mapping | None = None, variant: str = "nominal") -> RunSpec:
+              params: Mapping | None = None, variant: str = "nominal", moves: int = 4) -> RunSpec:
     """A `RunSpec` on ``grid_map``; ``params`` are resolved model parameters (`batch.resolve_params`)."""
     if isinstance(start, Pose):
         start = (start.row, start.col, start.heading)
     start = tuple(int(v) for v in start)
     return RunSpec(grid_map.name, grid_map.content_hash, planner, controller, start,
                    tuple(sorted(weights.to_dict().items())), schedule, episodes, seed,
-                   json.dumps(params or {}, sort_keys=True), variant)
+                   json.dumps(params or {}, sort_keys=True), variant, moves)
 
 
 class Planning:
@@ -163,13 +168,13 @@ class Planning:
         return m
 
     def mdp(self, spec: RunSpec) -> MDP:
-        key = (spec.map_hash, spec.weights)
+        key = (spec.map_hash, spec.weights, spec.moves)
         if key not in self.mdps:
-            self.mdps[key] = build_mdp(self.grid_map(spec), spec.reward_weights)
+            self.mdps[key] = build_mdp(self.grid_map(spec), spec.reward_weights, moves=spec.moves)
         return self.mdps[key]
 
     def _table_key(self, spec: RunSpec) -> tuple:
-        return (spec.map_hash, spec.weights, spec.schedule, spec.episodes, spec.seed)
+        return (spec.map_hash, spec.weights, spec.schedule, spec.episodes, spec.seed, spec.moves)
 
     def add_table(self, spec: RunSpec, q: np.ndarray) -> None:
         """Use ``q`` for every ``ql`` spec with ``spec``'s map, weights, schedule, episodes and seed."""
@@ -201,13 +206,13 @@ class Planning:
             if key not in self.tours:
                 self.tours[key] = prepare_tour(self.grid_map(spec), spec.reward_weights)
             return self.tours[key](spec.pose)
-        return plan_greedy(self.grid_map(spec), spec.pose, spec.planner)
+        return plan_greedy(self.grid_map(spec), spec.pose, spec.planner, spec.moves)
 
 
 def path_columns(path: Path, grid_map: GridMap, weights: RewardWeights) -> dict:
     """The planned path's columns of a record (`PATH_FIELDS`)."""
-    m = path_metrics(path, grid_map.cell_size, weights)
-    in_place, corners = turn_kinds(path.start.heading, [int(h) for h in path.move_headings()])
+    m = path_metrics(path, grid_map.cell_size, weights, obstacles=grid_map.obstacles)
+    in_place, corners = turn_kinds(path.start.heading, [int(h) for h in path.move_headings()], path.start.n_headings)
     return {"planned_ok": path.success, "plan_failure": path.failure or "", "forward_moves": m.forward_moves,
             "path_length_m": m.length_m, "turns": m.turns, "turns_after_first_move": m.turns_after_first_move,
             "turn_actions": m.turn_actions, "in_place_turns": in_place, "corner_turns": corners}

@@ -150,9 +150,109 @@ def astar(obstacles, start_r, start_c, goal_r, goal_c):
 
 @numba.njit(cache=True)
 def shortest_path(method, obstacles, start_r, start_c, goal_r, goal_c):
-    """Dispatch to `bfs`, `dijkstra` or `astar` by ``method`` (BFS, DIJKSTRA, ASTAR)."""
+    """Dispatch to `bfs`, `dijkstra` or `astar` by ``method`` (BFS, DIJKSTRA, ASTAR), or to
+    `shortest_path8` (BFS8, DIJKSTRA8, ASTAR8: the 8-connected searches)."""
+    if method >= BFS8:
+        return shortest_path8(method, obstacles, start_r, start_c, goal_r, goal_c)
     if method == BFS:
         return bfs(obstacles, start_r, start_c, goal_r, goal_c)
     if method == DIJKSTRA:
         return dijkstra(obstacles, start_r, start_c, goal_r, goal_c)
     return astar(obstacles, start_r, start_c, goal_r, goal_c)
+
+
+# ----------------------------------------------------------------------------------------------
+# 8-connected searches (the diagonal action model, `qlmujoco.diagonal`)
+
+DROW8 = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)
+DCOL8 = np.array([0, 1, 1, 1, 0, -1, -1, -1], dtype=np.int64)
+"""Cell step of the eight headings, 45 degrees apart counter-clockwise from +x (row + 1): even
+headings are the four of `DROW`/`DCOL` (heading 2k here is heading k there), odd ones diagonal."""
+SQRT2 = float(np.sqrt(2.0))
+BFS8, DIJKSTRA8, ASTAR8 = 3, 4, 5
+SEARCHES8 = {"bfs": BFS8, "dijkstra": DIJKSTRA8, "astar": ASTAR8}
+"""The 8-connected searches by name, for `shortest_path` (no corner cutting, see `can_step8`)."""
+
+
+@numba.njit(cache=True)
+def can_step8(obstacles, r, c, k):
+    """True when a move from free cell (r, c) along heading ``k`` (0..7) stays on the grid, enters
+    a free cell and, for a diagonal, cuts past two free cells: (r + dr, c) and (r, c + dc)."""
+    rows, cols = obstacles.shape
+    r2, c2 = r + DROW8[k], c + DCOL8[k]
+    if not (0 <= r2 < rows and 0 <= c2 < cols) or obstacles[r2, c2]:
+        return False
+    return k % 2 == 0 or not (obstacles[r2, c] or obstacles[r, c2])
+
+
+@numba.njit(cache=True)
+def _bfs8(obstacles, start_r, start_c, goal_r, goal_c):
+    """Breadth-first search over 8-connected moves: fewest moves (a diagonal counts one)."""
+    rows, cols = obstacles.shape
+    parent = np.full(rows * cols, -1, dtype=np.int64)
+    queue = np.empty(rows * cols, dtype=np.int64)
+    start_id, goal_id = start_r * cols + start_c, goal_r * cols + goal_c
+    parent[start_id] = start_id
+    queue[0] = start_id
+    head, tail = 0, 1
+    while head < tail:
+        node = queue[head]
+        head += 1
+        if node == goal_id:
+            return _walk_back(parent, cols, start_id, goal_id)
+        r, c = node // cols, node % cols
+        for k in range(8):
+            if can_step8(obstacles, r, c, k):
+                nxt = (r + DROW8[k]) * cols + c + DCOL8[k]
+                if parent[nxt] == -1:
+                    parent[nxt] = node
+                    queue[tail] = nxt
+                    tail += 1
+    return np.empty((0, 2), dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _weighted8(obstacles, start_r, start_c, goal_r, goal_c, heuristic):
+    """Dijkstra (``heuristic`` False) or A* with the octile distance (True, admissible and
+    consistent for these moves) over 8-connected moves of length 1 and sqrt(2) cells.
+    Heap entries are (f, -g, node): among equal f, deeper nodes first."""
+    rows, cols = obstacles.shape
+    g = np.full(rows * cols, np.inf)
+    parent = np.full(rows * cols, -1, dtype=np.int64)
+    closed = np.zeros(rows * cols, dtype=np.bool_)
+    start_id, goal_id = start_r * cols + start_c, goal_r * cols + goal_c
+    g[start_id] = 0.0
+    parent[start_id] = start_id
+    heap = [(0.0, 0.0, start_id)]
+    while len(heap) > 0:
+        _, neg_g, node = heapq.heappop(heap)
+        if closed[node]:
+            continue
+        closed[node] = True
+        if node == goal_id:
+            return _walk_back(parent, cols, start_id, goal_id)
+        r, c = node // cols, node % cols
+        for k in range(8):
+            if can_step8(obstacles, r, c, k):
+                r2, c2 = r + DROW8[k], c + DCOL8[k]
+                nxt = r2 * cols + c2
+                g2 = g[node] + (1.0 if k % 2 == 0 else SQRT2)
+                if g2 < g[nxt]:
+                    g[nxt] = g2
+                    parent[nxt] = node
+                    h = 0.0
+                    if heuristic:
+                        a, b = abs(r2 - goal_r), abs(c2 - goal_c)
+                        h = float(max(a, b) - min(a, b)) + SQRT2 * min(a, b)
+                    heapq.heappush(heap, (g2 + h, -g2, nxt))
+    return np.empty((0, 2), dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def shortest_path8(method, obstacles, start_r, start_c, goal_r, goal_c):
+    """Shortest 8-connected path by ``method`` (BFS8: fewest moves; DIJKSTRA8, ASTAR8: shortest
+    in length, a diagonal sqrt(2) cells), no corner cutting; cells as `shortest_path` returns."""
+    _check_cells(obstacles, start_r, start_c, goal_r, goal_c)
+    if method == BFS8:
+        return _bfs8(obstacles, start_r, start_c, goal_r, goal_c)
+    return _weighted8(obstacles, start_r, start_c, goal_r, goal_c, method == ASTAR8)

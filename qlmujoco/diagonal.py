@@ -1,0 +1,173 @@
+"""The 8-move action model (``moves=8``): the single-robot MDP with diagonal moves (issue 25,
+dissertation section 4.2).
+
+Headings: eight, 45 degrees apart counter-clockwise from +x (row + 1), ``(drow, dcol)`` =
+`search.DROW8`/`DCOL8`; even headings are the orthogonal model's (heading 2k here is heading k
+there), odd ones the diagonals. Actions stay three: 0 forward one cell along the heading, 1 turn
+left 45 degrees, 2 turn right 45 degrees. A 45-degree turn pays half a 90-degree turn's reward,
+``(step + turn) / 2`` (`mdp.TURN8_SHARE`), so a turn of 90 degrees is two turn actions (two steps
+of the MDP, two entries of ``turn_actions``) that cost together what the orthogonal model's one
+90-degree turn costs (``turn_cost``); the path metrics count it as one turn (`metrics.count_turns`,
+in 90-degree units: a 45-degree change of direction is half a turn). With this the 8-move model
+holds every orthogonal path at the same cost, and its optimum is never dearer.
+
+Dynamics: a forward move is blocked (the robot stays, a collision) when the cell ahead is an
+obstacle or off the grid, and a diagonal also when either cell it cuts past, ``(row + drow, col)``
+or ``(row, col + dcol)``, is an obstacle (no corner cutting: `search.can_step8`).
+
+Reward of a forward move that is not blocked: ``step * length`` with length 1 (orthogonal) or
+sqrt(2) (diagonal) cells, the living penalty paid per cell of distance so that the reward still
+ranks paths by length; plus ``diagonal`` (`RewardWeights.diagonal`, the reward term of
+``--diagonal-penalty W``: ``diagonal = -W``) on a diagonal **next to an obstacle**: one whose
+source or destination cell has an obstacle or the grid border among its eight neighbours (the
+3 x 3 block around each of the two cells; the two cells it cuts past are free by the rule above,
+so this names the diagonals that pass within one cell of a shelf). A blocked move and a target pay as in
+the orthogonal model (`qlmujoco.mdp`).
+
+Reference: the grid model and reward of dissertation sections 2.1.1 and 2.2.2, extended as its
+section 4.2 proposes ("an expanded action space, perhaps with a reward function that penalizes
+diagonal movements near obstacles").
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .search import DCOL8, DROW8, SQRT2
+
+N_HEADINGS8 = 8
+MOVES = (4, 8)
+"""The action models: 4 (the dissertation's orthogonal moves, the default) and 8 (diagonals)."""
+
+
+def check_moves(moves) -> int:
+    """``moves`` if it is 4 or 8, else ValueError naming what is allowed."""
+    if isinstance(moves, bool) or moves not in MOVES:
+        raise ValueError(f"moves must be 4 (orthogonal) or 8 (with diagonals), got {moves!r}")
+    return int(moves)
+
+
+def check_diagonal_penalty(w) -> float:
+    """``w`` as a float if it is a finite number >= 0 (the magnitude of the near-obstacle
+    penalty), else ValueError."""
+    if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)) or not np.isfinite(w) or w < 0:
+        raise ValueError(f"the diagonal penalty must be a finite number >= 0, got {w!r}")
+    return float(w)
+
+
+def near_obstacle_cells(obstacles: np.ndarray) -> np.ndarray:
+    """bool (rows, cols): cells with an obstacle or the grid border among their eight neighbours."""
+    padded = np.pad(obstacles, 1, constant_values=True)
+    rows, cols = obstacles.shape
+    near = np.zeros((rows, cols), dtype=bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                near |= padded[1 + dr:1 + dr + rows, 1 + dc:1 + dc + cols]
+    return near
+
+
+def diagonal_near_obstacle(obstacles: np.ndarray, r: int, c: int, k: int) -> bool:
+    """True when the diagonal move from (r, c) along odd heading ``k`` is next to an obstacle (see
+    the module docstring); False for an orthogonal heading."""
+    if k % 2 == 0:
+        return False
+    near = near_obstacle_cells(obstacles)
+    return bool(near[r, c] or near[r + DROW8[k], c + DCOL8[k]])
+
+
+def forward_steps8(grid_map, weights):
+    """Per (cell, heading) of the 8-move model, in dense order (cell-major, 8 headings): the
+    `mdp._ForwardSteps` fields, with ``fwd_reward`` (the forward move's reward before a target's)
+    and ``fwd_cost`` (its cost, ``-fwd_reward`` where not blocked) filled in."""
+    from .mdp import _ForwardSteps
+
+    rows, cols, n_masks = grid_map.rows, grid_map.cols, 1 << grid_map.n_targets
+    obstacles = grid_map.obstacles
+    r, c, h = (a.reshape(-1) for a in np.meshgrid(np.arange(rows), np.arange(cols), np.arange(N_HEADINGS8),
+                                                 indexing="ij"))
+    target_bit = np.zeros((rows, cols), dtype=np.uint16)
+    for i, cell in enumerate(grid_map.targets):
+        target_bit[cell] = 1 << i
+    diagonal = h % 2 == 1
+    ra, ca = r + DROW8[h], c + DCOL8[h]
+    inside = (ra >= 0) & (ra < rows) & (ca >= 0) & (ca < cols)
+    rc, cc = np.clip(ra, 0, rows - 1), np.clip(ca, 0, cols - 1)
+    cut = obstacles[rc, c] | obstacles[r, cc]  # the two cells a diagonal cuts past
+    blocked = ~inside | obstacles[rc, cc] | (diagonal & cut)
+    ok = ~blocked
+    r2, c2 = np.where(blocked, r, ra), np.where(blocked, c, ca)
+    near = near_obstacle_cells(obstacles)
+    near_diag = diagonal & ok & (near[r, c] | near[r2, c2])
+    length = np.where(diagonal, SQRT2, 1.0)
+    fwd_reward = np.where(blocked, weights.step + weights.collision,
+                          weights.step * length + weights.diagonal * near_diag)
+
+    def base(r_, c_, h_):
+        return (((r_ * cols + c_) * N_HEADINGS8 + h_) * n_masks).astype(np.int32)
+
+    return _ForwardSteps(
+        n_cell_headings=r.size,
+        fwd_base=base(r2, c2, h),
+        fwd_bit=np.where(blocked, 0, target_bit[r2, c2]).astype(np.uint16),
+        blocked=blocked,
+        left_base=base(r, c, (h + 1) % N_HEADINGS8),
+        right_base=base(r, c, (h - 1) % N_HEADINGS8),
+        cell_bit=target_bit[r, c],
+        free=~obstacles[r, c],
+        fwd_reward=fwd_reward,
+        fwd_cost=np.where(blocked, np.inf, -fwd_reward),
+    )
+
+
+@numba.njit(cache=True)
+def drive_cells8(cells, heading):
+    """Actions and poses that drive through consecutive 8-connected ``cells`` from ``heading``
+    (0..7), turning in place in 45-degree steps the shorter way before each move (left for a
+    reversal, as `planners.drive_cells` does).
+
+    Raises:
+        ValueError: ``cells`` is empty, or two consecutive cells are not 8-neighbours.
+    """
+    n = cells.shape[0]
+    if n == 0:
+        raise ValueError("drive_cells8: no cells")
+    actions = np.empty(5 * n, dtype=np.int8)
+    poses = np.empty((5 * n + 1, 3), dtype=np.int64)
+    poses[0, 0], poses[0, 1], poses[0, 2] = cells[0, 0], cells[0, 1], heading
+    m = 0
+    h = heading
+    for j in range(1, n):
+        dr, dc = cells[j, 0] - cells[j - 1, 0], cells[j, 1] - cells[j - 1, 1]
+        want = -1
+        for k in range(8):
+            if DROW8[k] == dr and DCOL8[k] == dc:
+                want = k
+        if want < 0:
+            raise ValueError("drive_cells8: consecutive cells are not 8-neighbours")
+        diff = (want - h) % 8
+        left = diff <= 4
+        for _ in range(diff if left else 8 - diff):
+            actions[m] = 1 if left else 2
+            h = (h + 1) % 8 if left else (h + 7) % 8
+            m += 1
+            poses[m, 0], poses[m, 1], poses[m, 2] = cells[j - 1, 0], cells[j - 1, 1], h
+        actions[m] = 0
+        m += 1
+        poses[m, 0], poses[m, 1], poses[m, 2] = cells[j, 0], cells[j, 1], h
+    return actions[:m].copy(), poses[: m + 1].copy()
+
+
+def path_diagonals(path, obstacles: np.ndarray) -> tuple[int, int]:
+    """(diagonal moves, diagonal moves next to an obstacle) of an 8-move ``path``."""
+    p = path.poses
+    moved = np.any(p[1:, :2] != p[:-1, :2], axis=1)
+    near = near_obstacle_cells(obstacles)
+    n_diag = n_near = 0
+    for i in np.flatnonzero(moved):
+        a, b = p[i, :2], p[i + 1, :2]
+        if abs(a[0] - b[0]) + abs(a[1] - b[1]) == 2:
+            n_diag += 1
+            n_near += int(near[a[0], a[1]] or near[b[0], b[1]])
+    return n_diag, n_near
