@@ -234,7 +234,8 @@ def _draw_path(ax, path: Path, grid_map: GridMap) -> list[int]:
             ax.annotate("", xy=(mid[1] + 0.3 * d[1], mid[0] + 0.3 * d[0]), xytext=(mid[1] - 0.3 * d[1], mid[0] - 0.3 * d[0]),
                         arrowprops=dict(arrowstyle="-|>,head_length=0.5,head_width=0.3", color=colour, lw=1.2), zorder=4)
     s = path.start
-    dr, dc = [(1, 0), (0, 1), (-1, 0), (0, -1)][s.heading]
+    dr, dc = [(1, 0), (0, 1), (-1, 0), (0, -1)][s.heading] if s.n_headings == 4 else \
+        np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)][s.heading]) / np.hypot(1, s.heading % 2)
     ax.annotate("", xy=(s.col + 0.7 * dc, s.row + 0.7 * dr), xytext=(s.col, s.row),
                 arrowprops=dict(arrowstyle="-|>,head_length=0.6,head_width=0.35", color="black", lw=2.0), zorder=6)
     ax.plot([s.col], [s.row], "o", color="black", ms=7, zorder=6)
@@ -278,10 +279,11 @@ def plot_paths(path: str | os.PathLike, grid_map: GridMap, paths: dict[str, Path
                     weight="bold", zorder=7, bbox=dict(boxstyle="circle,pad=0.15", fc="darkgreen", ec="none"))
         order = _draw_path(ax, p, grid_map)
         n_legs = max(n_legs, len(order))
-        turns, _ = count_turns(p.start.heading, p.move_headings())
+        turns, _ = count_turns(p.start.heading, p.move_headings(), p.start.n_headings)
         status = "" if p.success else f"\nfailed: {p.failure}"
         visit = " → ".join(str(k) for k in order) or "none"
-        ax.set_title(f"{display.get(name, name)}: {p.forward_moves * s:.1f} m, {turns} turns\n"
+        length = float(np.hypot(*np.diff(p.poses[:, :2], axis=0).T).sum())
+        ax.set_title(f"{display.get(name, name)}: {length * s:.1f} m, {turns:g} turns\n"
                      f"targets in order {visit}{status}", fontsize=9)
         step = 1 if max(rows, cols) <= 12 else 2
         ax.set_xticks(range(0, cols, step))

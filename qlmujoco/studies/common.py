@@ -171,3 +171,47 @@ def markdown_table(header: list[str], rows: list[list]) -> str:
     """A Markdown table: a header row, the separator, one line per row of cells."""
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
+
+
+def moves_type(option: str = "--moves", allowed: Sequence[int] = (4, 8), why: str = ""):
+    """An argparse ``type``: the action model, one of ``allowed`` (4: orthogonal, 8: with diagonals,
+    `qlmujoco.diagonal`); ``why`` says why a value is not allowed where only 4 is."""
+    choice = " or ".join(str(a) for a in allowed)
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be {choice}, got {text!r}") from None
+        if value not in allowed:
+            raise argparse.ArgumentTypeError(f"{option} must be {choice}{why}, got {value}")
+        return value
+
+    return parse
+
+
+def add_moves_options(ap: argparse.ArgumentParser) -> None:
+    """``--moves`` (4, the dissertation's orthogonal model and the default, or 8 with diagonals) and
+    ``--diagonal-penalty W`` (>= 0, the reward term of a diagonal next to an obstacle; 8 moves only)."""
+    g = ap.add_argument_group("diagonal moves (qlmujoco.diagonal)")
+    g.add_argument("--moves", type=moves_type(), default=4,
+                   help="action model: 4 (orthogonal moves and 90-degree turns, the default) or 8 (diagonal moves "
+                   "and 45-degree turns, no corner cutting)")
+    g.add_argument("--diagonal-penalty", type=finite("--diagonal-penalty", 0, low_open=False), default=0.0,
+                   metavar="W", help="reward -W on a diagonal move next to an obstacle (needs --moves 8; default 0)")
+
+
+def check_moves_options(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """What `add_moves_options` cannot check alone: a diagonal penalty needs ``--moves 8``."""
+    if args.diagonal_penalty and args.moves != 8:
+        ap.error(f"--diagonal-penalty {args.diagonal_penalty:g} needs --moves 8 (the orthogonal model has no diagonals)")
+
+
+def study_weights(preset: str, args: argparse.Namespace):
+    """The reward weights of ``preset`` with the diagonal penalty of ``args`` (`add_moves_options`)."""
+    from dataclasses import replace
+
+    from qlmujoco.mdp import RewardWeights
+
+    return replace(RewardWeights.preset(preset), diagonal=-args.diagonal_penalty) if args.diagonal_penalty \
+        else RewardWeights.preset(preset)

@@ -106,7 +106,8 @@ def simulate_sample(grid_map, mdp, table, starts, args, schedule: str, planners=
     planning = Planning([grid_map])
     weights = weights or mdp.weights
     trained = {} if table is None else {"episodes": table.config.episodes, "seed": table.seed}
-    specs = [make_spec(grid_map, name, args.controller, start, weights, schedule=schedule, **trained)
+    specs = [make_spec(grid_map, name, args.controller, start, weights, schedule=schedule,
+                       moves=getattr(args, "moves", 4), **trained)
              for name in planners for start in sample]
     if table is not None:
         planning.add_table(specs[0], table.q)

@@ -33,6 +33,7 @@ from tqdm import tqdm
 from . import commands
 from qlmujoco import Pose, build_mdp, load_map
 from .grid_sim import SIM_STORE, SIM_SUMMARY_FIELDS, format_sim_table, simulate_sample, summarize_sim
+from .common import OneLineParser, add_moves_options, check_moves_options, study_weights
 from .grid_tours import add_import_options, load_study_map, run_tour_study, tabular_refusal
 from qlmujoco.cli import OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
@@ -56,7 +57,7 @@ STUDIES = {"lars_map1": ("lars2023", "lars2023"), "lars_map2": ("lars2023", "lar
 
 def parse_args(argv, map_name: str | None, schedule: str | None, reward: str | None) -> argparse.Namespace:
     generic = map_name is None
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog=commands.prog("grid_study" if generic else map_name),
         description=(f"Grid-level planning study on {'a map' if generic else map_name}: Q-learning against "
                      "the greedy Dijkstra, A* and BFS baselines and the exact optimum, laid out like the "
@@ -91,7 +92,9 @@ def parse_args(argv, map_name: str | None, schedule: str | None, reward: str | N
                      help=f"keep the simulated runs already in OUT/{SIM_STORE} and drive only the others")
     if generic:
         add_import_options(ap)
+    add_moves_options(ap)
     args = ap.parse_args(argv)
+    check_moves_options(ap, args)
     if generic:
         try:
             grid_map = args.grid_map = load_study_map(args)
@@ -136,12 +139,17 @@ def main(argv=None, map_name: str | None = None, schedule: str = "lars2023", rew
     plot_start = Pose(*args.plot_start)
     if not grid_map.is_free(plot_start.cell) or plot_start.heading not in range(4):
         refuse(f"--plot-start {tuple(args.plot_start)}: not a free cell with heading 0..3 on {grid_map.name}")
+    if args.moves == 8:  # the same physical heading in 45-degree units
+        plot_start = Pose(plot_start.row, plot_start.col, 2 * plot_start.heading, 8)
     try:
         # --resume builds on the simulated runs stored by the previous run: they stay, and are this run's.
         files = RunFiles.start(args.out, keep=[SIM_STORE] if args.resume else [])
     except OutputError as exc:
         refuse(str(exc))
     left_out = tabular_refusal(grid_map)
+    if left_out and args.moves != 4:
+        refuse(f"--moves {args.moves}: {grid_map.name} is planned by the many-target tour planner, which has only the "
+               "orthogonal moves (--moves 4)")
     with interruptible(files.describe):
         if left_out:
             summary, failed = run_tour_study(args, grid_map, plot_start, files, left_out)
@@ -246,6 +254,9 @@ def study_meta(args, grid_map, mdp, config, tables, train_s, compile_s, n_starts
         "forward_cost": mdp.weights.forward_cost,
         "turn_cost": mdp.weights.turn_cost,
         "schedule": schedule,
+        "moves": mdp.moves,
+        "diagonal_penalty": -mdp.weights.diagonal or 0.0,
+        "n_states": mdp.n_states,
         "config": {k: getattr(config, k) for k in config.__dataclass_fields__},
         "seeds": seeds,
         "start_poses": n_starts,
@@ -267,19 +278,21 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
     map_name, schedule = args.map_name, args.schedule
     t_start = time.perf_counter()
     with phase(f"building the MDP of {map_name} ({args.reward} rewards)"):
-        mdp = build_mdp(grid_map, args.reward)
+        mdp = build_mdp(grid_map, study_weights(args.reward, args), moves=args.moves)
     overrides = {} if args.episodes is None else {"episodes": args.episodes}
     config = QLearningConfig.preset(schedule, **overrides)
     out: FilePath = args.out
     starts = all_start_poses(grid_map)
+    if args.moves == 8:  # the same poses as the orthogonal model's, headings in 45-degree units
+        starts = [Pose(p.row, p.col, 2 * p.heading, 8) for p in starts]
     seeds = [args.first_seed + i for i in range(args.seeds)]
     compile_s = warm_up_kernels()
 
     # 1. Train.
     tables, train_s = train_tables(mdp, config, seeds, out, files)
     # 2. Evaluate every planner from every start pose; the per-start rows go to disk first.
-    rows = evaluate_all(mdp, tables, config, starts, args.repeats)
-    files.add(write_csv(out / "per_start.csv", rows, PER_START_FIELDS))
+    rows = [r | {"moves": args.moves} for r in evaluate_all(mdp, tables, config, starts, args.repeats)]
+    files.add(write_csv(out / "per_start.csv", rows, PER_START_FIELDS + ("moves",)))
     # The exact discounted optimum: how much of QL's gap the discount factor alone explains.
     with phase(f"value iteration (the exact gamma={config.gamma} optimum) and its greedy paths"):
         q_star = value_iteration(mdp, config.gamma)
