@@ -39,7 +39,7 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from . import commands
-from .common import (OneLineParser, add_run_options, check_run_options, count, describe_load, finite, pyplot,
+from .common import (OneLineParser, moves_type, add_run_options, check_run_options, count, describe_load, finite, pyplot,
                      save_figure, study_run)
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.files import atomic_output, write_text
@@ -92,6 +92,10 @@ STAGE4_HOURS = 11.67
 # Arguments
 
 
+LIBRARY_MOVES = (" (the two-floor library's fleet moves along 4-connected cells and lifts, four moves and wait; "
+                 "diagonal moves, --moves 8, are an option of the single-robot MDP and its studies)")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     """The options, every one checked, the library loaded (``args.library_map``) and the fleet
     sizes checked against its free cells, before any work: a bad one is one line, exit 2."""
@@ -140,6 +144,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     mj.add_argument("--simulate", action="store_true", help="drive a seeded sample of our runs in MuJoCo")
     mj.add_argument("--sim-runs", type=count("--sim-runs"), default=3,
                     help="runs per fleet size for --simulate, a seeded sample of the grid runs that finished (default 3)")
+    ap.add_argument("--moves", type=moves_type(allowed=(4,), why=LIBRARY_MOVES), default=4,
+                    help="action model: 4 only (the fleet's four moves and wait); --moves 8 is the single-robot MDP's")
     args = ap.parse_args(argv)
     args.seeds = args.seeds if args.seeds is not None else [0 if args.seed is None else args.seed]
     args.seeds = list(dict.fromkeys(args.seeds))

@@ -6,7 +6,9 @@ The ``ql`` planner needs a trained Q-table: the first run trains one (the disser
 schedule and rewards, ``--seed``, default 0) and caches it as
 ``results/render_video/<map>_ql_seed<seed>.npz``; later runs load it, and a cache file that
 cannot be used is retrained and replaced (the command says so). Other planners: ``dijkstra``,
-``astar``, ``bfs``, ``optimal`` (`qlmujoco.planners`).
+``astar``, ``bfs``, ``optimal`` (`qlmujoco.planners`). ``--moves 8`` plans with diagonal moves
+(`qlmujoco.diagonal`; ``--diagonal-penalty W`` the near-obstacle term), the start heading still
+given as 0..3; its Q-table is cached under its own name.
 
 The video shows the top-down camera by default, the map as in its file (rows down the image);
 ``--camera follow`` is a chase camera behind the robot (`qlmujoco.render`). Numbered target
@@ -42,6 +44,7 @@ from pathlib import Path as FilePath
 from tqdm import tqdm
 
 from . import commands
+from .common import OneLineParser, add_moves_options, check_moves_options, study_weights
 from qlmujoco.batch import CONTROLLERS
 from qlmujoco.cli import OutputError, check_output_dir, interruptible, phase, say, warm_up_kernels
 from qlmujoco.grid import GridMap, load_map
@@ -60,7 +63,7 @@ ValueError subclasses for bad and mismatched files; the rest cover older version
 def q_table(mdp: MDP, seed: int, cache_dir: FilePath = CACHE_DIR):
     """The Q-table for ``mdp`` trained with ``seed`` (lars2023 schedule), from the cache if there
     and usable; otherwise trained (announced, with a progress bar) and cached."""
-    path = cache_dir / f"{mdp.grid_map.name}_ql_seed{seed}.npz"
+    path = cache_dir / table_name(mdp, seed)
     if path.exists():
         try:
             q = load_table(path, mdp).q
@@ -77,8 +80,14 @@ def q_table(mdp: MDP, seed: int, cache_dir: FilePath = CACHE_DIR):
     return result.q
 
 
+def table_name(mdp: MDP, seed: int) -> str:
+    """The cache file name of ``mdp``'s Q-table: the 8-move model's names its moves and penalty."""
+    model = "" if mdp.moves == 4 else f"_m8_w{-mdp.weights.diagonal:g}"
+    return f"{mdp.grid_map.name}{model}_ql_seed{seed}.npz"
+
+
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog=commands.prog("render_video"), description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=commands.prog("render_video"), description=__doc__.splitlines()[0])
     ap.add_argument("--map", default="lars_map1", help="map file or shipped map name (default lars_map1)")
     ap.add_argument("--planner", choices=PLANNER_NAMES, default="ql", help="planner (default ql)")
     ap.add_argument("--start", nargs=3, type=int, default=[0, 0, 0], metavar=("ROW", "COL", "HEADING"),
@@ -96,7 +105,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--still", metavar="T", help="write only the frame at T s of simulated time ('end': the last) as a PNG")
     ap.add_argument("--width", type=int, help="frame width, pixels (default 640, or 480 for a portrait top view)")
     ap.add_argument("--height", type=int, help="frame height, pixels (default 480, or 640 for a portrait top view)")
+    add_moves_options(ap)
     args = ap.parse_args(argv)
+    check_moves_options(ap, args)
     if args.still is not None and args.still != "end":
         try:
             args.still = float(args.still)
@@ -147,6 +158,8 @@ def check_inputs(args) -> tuple[GridMap, Pose] | str:
     start = Pose(*args.start)
     if not grid_map.is_free(start.cell) or start.heading not in range(4):
         return f"--start: {tuple(args.start)} is not a free cell with heading 0..3 on {grid_map.name}"
+    if args.moves == 8:  # the same physical heading in 45-degree units
+        start = Pose(start.row, start.col, 2 * start.heading, 8)
     problem = check_video_path(args.out, ".mp4" if args.still is None else ".png")
     if problem:
         return problem
@@ -166,16 +179,19 @@ def main(argv=None) -> int:
         return 2
     grid_map, start = checked
     def kept() -> str:
-        cache = CACHE_DIR / f"{grid_map.name}_ql_seed{args.seed}.npz"
+        cache = CACHE_DIR / (f"{grid_map.name}_ql_seed{args.seed}.npz" if args.moves == 4 else
+                             f"{grid_map.name}_m8_w{args.diagonal_penalty:g}_ql_seed{args.seed}.npz")
         return (f"nothing written to {args.out} (the video is written only when complete)"
                 + (f"; the Q-table cache {cache} is kept" if args.planner == "ql" and cache.exists() else ""))
 
     with interruptible(kept):
         warm_up_kernels()
-        mdp = build_mdp(grid_map, "lars2023")
+        mdp = build_mdp(grid_map, study_weights("lars2023", args), moves=args.moves)
         q = q_table(mdp, args.seed) if args.planner == "ql" else None
         path = planners_for(mdp, q)[args.planner](start)
         print(path)
+        caption = DISPLAY_NAMES[args.planner] + ("" if args.moves == 4 else
+                                                 f", 8 moves (diagonal penalty {args.diagonal_penalty:g})")
         if not path.success:
             say(f"warning: the planned path failed ({path.failure}); rendering it anyway")
         with phase(f"simulating the run in MuJoCo ({args.controller} controller)"):
@@ -185,7 +201,7 @@ def main(argv=None) -> int:
             with phase(f"rendering the frame at {args.still} ({args.camera} camera)"):
                 out, at = render.render_still(grid_map, path, result, args.out, camera=args.camera,
                                               at=None if args.still == "end" else args.still, width=args.width,
-                                              height=args.height, caption=DISPLAY_NAMES[args.planner])
+                                              height=args.height, caption=caption)
             print(f"wrote {out}: the frame at t = {at:.1f} s of {result.time:.1f} s simulated")
         else:
             n = len(render.frame_times(float(result.t[-1]), args.fps, args.speedup))
@@ -193,7 +209,7 @@ def main(argv=None) -> int:
                       file=sys.stderr) as bar:
                 out = render.render_run(grid_map, path, result, args.out, camera=args.camera, fps=args.fps,
                                         speedup=args.speedup, width=args.width, height=args.height,
-                                        caption=DISPLAY_NAMES[args.planner], progress=bar.update)
+                                        caption=caption, progress=bar.update)
                 seconds = bar.format_dict["elapsed"]
             print(f"wrote {out}: {n} frames, {n / args.fps:.1f} s of video for {result.time:.1f} s simulated "
                   f"({seconds:.1f} s to render)")
