@@ -243,3 +243,31 @@ def test_eight_move_metrics_length_and_turns():
     assert path_metrics(path, 0.5, pen, grid.obstacles).cost == pytest.approx(m.cost + near * 1.5)
     with pytest.raises(ValueError, match="needs the map's obstacles"):
         path_metrics(path, 0.5, pen)
+
+
+BAD_OPTIONS = [
+    ("grid_study", ["--map", "lars_map1", "--moves", "6"], "--moves must be 4 or 8, got 6"),
+    ("grid_study", ["--map", "lars_map1", "--moves", "8", "--diagonal-penalty", "-1"],
+     "--diagonal-penalty must be a finite number >= 0, got '-1'"),
+    ("grid_study", ["--map", "lars_map1", "--moves", "8", "--diagonal-penalty", "nan"],
+     "--diagonal-penalty must be a finite number >= 0, got 'nan'"),
+    ("lars_map1", ["--moves", "8", "--diagonal-penalty", "inf"], "--diagonal-penalty must be a finite number >= 0"),
+    ("grid_study", ["--map", "lars_map1", "--diagonal-penalty", "2"], "--diagonal-penalty 2 needs --moves 8"),
+    ("render_video", ["--moves", "6"], "--moves must be 4 or 8, got 6"),
+    ("library_multiagent", ["--moves", "8"], "--moves must be 4 (the two-floor library's fleet moves along 4-connected"),
+    ("diagonal_study", ["--penalties", "0", "-2"], "--penalties must be a finite number >= 0, got '-2'"),
+]
+
+
+@pytest.mark.parametrize("command, argv, says", BAD_OPTIONS, ids=[f"{c} {' '.join(a)}" for c, a, _ in BAD_OPTIONS])
+def test_bad_moves_options_are_one_line_and_exit_2_before_any_work(tmp_path, capsys, command, argv, says):
+    from qlmujoco.studies import commands
+
+    out = tmp_path / "out"
+    out_arg = ["--out", str(out / "v.mp4") if command == "render_video" else str(out)]
+    with pytest.raises(SystemExit) as exit_:
+        commands.run(command, argv + out_arg)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error: " in err[0] and says in err[0], err
+    assert not out.exists()
