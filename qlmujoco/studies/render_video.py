@@ -190,8 +190,7 @@ def main(argv=None) -> int:
         q = q_table(mdp, args.seed) if args.planner == "ql" else None
         path = planners_for(mdp, q)[args.planner](start)
         print(path)
-        caption = DISPLAY_NAMES[args.planner] + ("" if args.moves == 4 else
-                                                 f", 8 moves (diagonal penalty {args.diagonal_penalty:g})")
+        caption = DISPLAY_NAMES[args.planner] + ("" if args.moves == 4 else f", 8 moves, W {args.diagonal_penalty:g}")
         if not path.success:
             say(f"warning: the planned path failed ({path.failure}); rendering it anyway")
         with phase(f"simulating the run in MuJoCo ({args.controller} controller)"):
