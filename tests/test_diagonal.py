@@ -271,3 +271,28 @@ def test_bad_moves_options_are_one_line_and_exit_2_before_any_work(tmp_path, cap
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "error: " in err[0] and says in err[0], err
     assert not out.exists()
+
+
+def test_the_diagonal_study_end_to_end_on_a_tiny_map(tmp_path):
+    """Both models on one small map: twice the states, the 8-move optimum no dearer from any start,
+    every row tagged with its model, and the MuJoCo run of each planner driven once per distinct path."""
+    from qlmujoco.studies import diagonal_study
+
+    m = tmp_path / "tiny4.txt"
+    m.write_text("name: tiny4\n1...\n....\n.#..\n...2\n")
+    summary = diagonal_study.main(["--maps", str(m), "--warehouses", "--penalties", "0", "50", "--seeds", "1",
+                                   "--converge-cap", "20000", "--starts", "1", "--jobs", "1",
+                                   "--out", str(tmp_path / "out")])
+    train = {(r["moves"], r["penalty"]): r for r in summary["train"]}
+    assert train[(8, 0.0)]["n_states"] == 2 * train[(4, 0.0)]["n_states"] == 2 * 4 * 4 * 4 * 4
+    plan = {(r["moves"], r["penalty"], r["planner"]): r for r in summary["plan"]}
+    assert plan[(8, 0.0, "optimal")]["cost"] < plan[(4, 0.0, "optimal")]["cost"]
+    assert plan[(8, 0.0, "optimal")]["diagonals"] > 0
+    # W = 50 prices every near-obstacle diagonal out: on a 4 x 4 map every diagonal is next to the wall.
+    assert plan[(8, 50.0, "optimal")]["near_diagonals"] == 0
+    assert plan[(8, 50.0, "optimal")]["cost"] == pytest.approx(plan[(4, 0.0, "optimal")]["cost"])
+    sims = {(r["moves"], r["penalty"], r["planner"]): r for r in summary["sim"]}
+    assert set(sims) == {(4, 0.0, p) for p in ("optimal", "ql", "dijkstra")} | {(8, 0.0, "dijkstra")} | {
+        (8, w, p) for w in (0.0, 50.0) for p in ("optimal", "ql")}
+    assert all(r["runs"] == 1 for r in sims.values())
+    assert (tmp_path / "out" / "sim.csv").is_file() and (tmp_path / "out" / "summary.json").is_file()
