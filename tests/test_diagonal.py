@@ -120,6 +120,7 @@ def test_exact_optimum_with_diagonals_equals_a_brute_force(penalty):
     costs = optimal_costs(mdp)
     starts = mdp.evaluation_starts()
     assert len(starts) == len(TINY.free_cells) * 4
+    assert {mdp.decode(s)[2] for s in starts} == {0, 2, 4, 6}  # the orthogonal model's poses
     for s0 in starts:
         r, c, h, v = mdp.decode(s0)
         assert costs[s0] == pytest.approx(brute[(r, c, h, v)]), (r, c, h, v)
