@@ -30,7 +30,7 @@ The electronics (microcontroller, sonar, on-board computer, the driver's own sup
 * motor energy: the battery energy that goes into the two motor drivers, J;
 * battery energy: motor energy + ``electronics_power * T``, J; mean power: battery energy / T, W.
 
-Every parameter's source is in qlmujoco/models/pioneer3dx/README.md ("Drive train").
+Every parameter's source is in models/pioneer3dx/README.md ("Drive train").
 Equations: any DC-motor text, e.g. Hughes and Drury, "Electric Motors and Drives", 4th ed.,
 chapter 3 (the DC motor's steady-state equations V = E + I R, E = k w, T = k I).
 """
@@ -60,7 +60,7 @@ class DriveTrain:
 
     The two drag terms are fitted so that the straight-line motion power matches the Pioneer
     3-DX's measured ``P = 0.29 + 7.4 v`` W (`PUBLISHED_MOTION_POWER`; the fit and its residuals
-    in qlmujoco/models/pioneer3dx/README.md, "Drive train").
+    in models/pioneer3dx/README.md, "Drive train").
     """
 
     torque_constant: float = 0.0229
@@ -110,7 +110,7 @@ def published_motion_power(speed) -> np.ndarray:
 
 
 PIONEER_DRIVE_TRAIN = DriveTrain()
-"""The default drive train (sources in qlmujoco/models/pioneer3dx/README.md)."""
+"""The default drive train (sources in models/pioneer3dx/README.md)."""
 
 
 DRAG_SMOOTHING = 0.01
@@ -239,7 +239,7 @@ HALF_TRACK = 0.165
 
 @dataclass(frozen=True)
 class Friction:
-    """The scene's uncertain friction parameters (sources and ranges in qlmujoco/models/pioneer3dx/README.md).
+    """The scene's uncertain friction parameters (sources and ranges in models/pioneer3dx/README.md).
 
     Attributes:
         rolling_resistance: drive-wheel rolling-resistance coefficient c_rr (force / normal load).
@@ -309,4 +309,4 @@ class Friction:
 
 
 PIONEER_FRICTION = Friction()
-"""The default friction (the values in qlmujoco/models/pioneer3dx/pioneer3dx.xml)."""
+"""The default friction (the values in models/pioneer3dx/pioneer3dx.xml)."""

@@ -37,6 +37,8 @@ from pathlib import Path as FilePath
 import numba
 import numpy as np
 
+from .model_files import MODELS_DIR
+
 MAX_DIGIT_TARGETS = 9
 """Most targets a grid can mark with digits (``1``..``9``); more go in a ``targets:`` header."""
 TARGET_ENTRY = re.compile(r"(\d+),(\d+)")
@@ -75,7 +77,8 @@ def _flood_fill(obstacles, start_r, start_c):
     return seen
 
 
-MAPS_DIR = FilePath(__file__).resolve().parent / "models" / "maps"
+MAPS_DIR = MODELS_DIR / "maps"
+"""The shipped maps: ``models/maps/`` of a checkout, ``qlmujoco/models/maps/`` installed (`qlmujoco.model_files`)."""
 
 Cell = tuple[int, int]
 
@@ -451,7 +454,7 @@ def parse_map(text: str, source: str = "<string>", name: str | None = None) -> G
 
 
 def load_map(path: str | FilePath) -> GridMap:
-    """Load a map file, or a shipped map by name (``"lars_map1"`` -> ``qlmujoco/models/maps/lars_map1.txt``).
+    """Load a map file, or a shipped map by name (``"lars_map1"`` -> ``MAPS_DIR / "lars_map1.txt"``).
 
     Raises:
         MapError: naming the file: missing, unreadable, not UTF-8, or any error of `parse_map`.

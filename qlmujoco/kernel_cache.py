@@ -27,7 +27,9 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 
 NOT_KERNEL_SOURCE = ("studies", "models")
 """Subfolders of the package left out of the hash: the studies (`qlmujoco.studies`) and the robot
-and map files. Nothing else in the package imports them and they define no kernels (a test holds
+and map files (``models``: in a checkout they are the top-level ``models/``, outside the package;
+an installed wheel has them as ``qlmujoco/models/``, helper scripts included, and leaving them out
+gives the checkout and the wheel of one source the same hash). Nothing else in the package imports them and they define no kernels (a test holds
 both), so no compiled kernel can depend on their code; an edit to a study keeps the cache."""
 
 

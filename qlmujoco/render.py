@@ -130,7 +130,7 @@ CHASE_SIGHT_POINTS = np.array([
 ])
 """Points on the robot the chase camera keeps in sight, in the chassis frame (m; x forward from
 the axle midpoint, z up from the ground): inside the tail, nose and sides at 0.10 m (the body
-runs from 0.06 to 0.237 m, nose at +0.18 m, tail at -0.27 m; `qlmujoco/models/pioneer3dx/README.md`)
+runs from 0.06 to 0.237 m, nose at +0.18 m, tail at -0.27 m; `models/pioneer3dx/README.md`)
 and the top plate."""
 VISIBLE_GROUPS = np.array([1, 1, 1, 0, 0, 0], dtype=np.uint8)
 """Geom groups the renderer draws (MuJoCo's default: 0, 1, 2); the robot's collision geoms are in

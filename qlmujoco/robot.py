@@ -1,6 +1,6 @@
 """Kinematic parameters of the Pioneer 3-DX shared by the MJCF model and the controllers.
 
-The MJCF model in ``qlmujoco/models/pioneer3dx/`` uses the same numbers; its README gives their sources.
+The MJCF model in ``models/pioneer3dx/`` uses the same numbers; its README gives their sources.
 """
 
 from __future__ import annotations

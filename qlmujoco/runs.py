@@ -33,6 +33,7 @@ from .grid import GridMap, load_map
 from .mdp import MDP, RewardWeights, build_mdp
 from .metrics import path_metrics, turn_kinds
 from .path import Path, Pose
+from .scene import ROBOT_DIR
 from .store import BACKENDS, backend_session, keep_only, load_store, map_tasks, open_store, read_store  # noqa: F401
 
 PLANNERS = ("ql", "dijkstra", "astar", "bfs", "optimal", "energy")
@@ -58,7 +59,7 @@ RUN_MODULES = ("grid", "mdp", "qlearning", "search", "exact", "planners", "tour"
 def _code_hash() -> str:
     root = FilePath(__file__).resolve().parent
     h = hashlib.sha256()
-    model = [f for f in sorted((root / "models" / "pioneer3dx").rglob("*")) if f.suffix != ".md"]
+    model = [f for f in sorted(ROBOT_DIR.rglob("*")) if f.suffix not in (".md", ".pyc") and "__pycache__" not in f.parts]
     files = [root / f"{m}.py" for m in RUN_MODULES] + model
     for f in files:
         if f.is_file():
@@ -68,7 +69,7 @@ def _code_hash() -> str:
 
 
 CODE_HASH = _code_hash()
-"""Hash of the `RUN_MODULES` and of qlmujoco/models/pioneer3dx/ (its README aside): part of every run key, so a record made by
+"""Hash of the `RUN_MODULES` and of the robot model folder `scene.ROBOT_DIR` (its README and byte code aside): part of every run key, so a record made by
 other code is never reused (an edit to the report or the renderer keeps the store valid)."""
 
 

@@ -1,7 +1,7 @@
 """MuJoCo scenes from grid maps: floor, boundary walls, box shelves, target markers and the Pioneer.
 
 `build_scene` turns a `GridMap` into an `mujoco.MjSpec`: the robot spec is loaded from
-``qlmujoco/models/pioneer3dx/pioneer3dx.xml`` and the arena is built around it, so every robot name stays
+``models/pioneer3dx/pioneer3dx.xml`` and the arena is built around it, so every robot name stays
 as it is in that file (no attach prefixes). World frame: the map's, x along rows, y along columns,
 z up, metres; cell (row, col) has its centre at (s * (row + 0.5), s * (col + 0.5)).
 
@@ -21,7 +21,7 @@ and its body conaffinity 2 (obstacles only). Target markers have contype = conaf
 
 Export a scene to MJCF::
 
-    python -m qlmujoco.scene qlmujoco/models/maps/lars_map1.txt -o scene.xml [--start ROW COL HEADING]
+    python -m qlmujoco.scene models/maps/lars_map1.txt -o scene.xml [--start ROW COL HEADING]
     python -m qlmujoco.scene FILE.yaml|FILE.map --cell-size 0.5 --targets R,C ... -o scene.xml
 
 (a ROS map_server or MovingAI map, converted by `qlmujoco.map_import`).
@@ -44,9 +44,11 @@ import numpy as np
 from .energy import PIONEER_FRICTION, Friction
 from .files import write_text
 from .grid import GridMap, MapError
+from .model_files import MODELS_DIR
 from .path import Pose
 
-ROBOT_DIR = FilePath(__file__).resolve().parent / "models" / "pioneer3dx"
+ROBOT_DIR = MODELS_DIR / "pioneer3dx"
+"""The Pioneer's MJCF folder: ``models/pioneer3dx/`` of a checkout, ``qlmujoco/models/pioneer3dx/`` installed."""
 ROBOT_XML = ROBOT_DIR / "pioneer3dx.xml"
 
 ROBOT_BODY = "chassis"
@@ -66,7 +68,7 @@ DEFAULT_SHELF_HEIGHT = 0.5
 """Height of shelves and walls, m."""
 DEFAULT_TIMESTEP = 0.01
 """Physics time step, s (integrator implicitfast). Every metric of the lars_map1 benchmark tour
-is within 2.1 % of its value at 0.625 ms (qlmujoco/models/pioneer3dx/README.md, "Time step")."""
+is within 2.1 % of its value at 0.625 ms (models/pioneer3dx/README.md, "Time step")."""
 WALL_THICKNESS = 0.1
 """Thickness of the boundary walls, m."""
 

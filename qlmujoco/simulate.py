@@ -32,7 +32,7 @@ within the period in which it happens.
 Energy in this model: the wheel hinges carry Coulomb friction standing for rolling resistance
 (``frictionloss``), the caster's small sliding friction stands for its own, and the tendon
 ``tyre_scrub`` resists yawing with the tyres' and the caster's torsional friction (tyre scrub);
-all four are `energy.Friction`, see qlmujoco/models/pioneer3dx/README.md. The drive train
+all four are `energy.Friction`, see models/pioneer3dx/README.md. The drive train
 (`energy.DriveTrain`: motors, gearboxes, drivers, electronics) turns each wheel's torque and speed
 at every physics step into battery power. The torque is the one the integrator applied over the
 step (`energy.applied_torque`), not the start-of-step force MuJoCo reports, and the speed the one

@@ -275,7 +275,7 @@ def test_the_scrub_tendon_measures_the_yaw_angle():
 
 
 def _readme_cost(controller: str, manoeuvre: str) -> dict[str, float]:
-    """A row of the table in qlmujoco/models/pioneer3dx/README.md "What a manoeuvre costs"."""
+    """A row of the table in models/pioneer3dx/README.md "What a manoeuvre costs"."""
     for line in (ROBOT_DIR / "README.md").read_text(encoding="utf-8").splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if cells[:2] == [controller, manoeuvre]:
@@ -324,7 +324,7 @@ def test_tyre_scrub_costs_its_torque_times_the_angle(strip_model):
 @pytest.mark.parametrize("speed", [0.2, 0.5, 0.9])
 def test_straight_line_motion_power_matches_the_published_measurement(speed):
     # Mei, Lu, Hu and Lee's fit on a real Pioneer 3-DX: 0.29 + 7.4 v W. The model's drag is fitted
-    # to that line (qlmujoco/models/pioneer3dx/fit_drag.py), but the model is a line of its own,
+    # to that line (models/pioneer3dx/fit_drag.py), but the model is a line of its own,
     # 0.218 + 7.506 v W: its intercept is the copper loss of the no-load current, 0.07 W short of
     # the published 0.29 (3 % at 0.2 m/s, 0.5 % at 0.5). 5 % holds that and fails a lost drag
     # (4 times too little), a drag through the gearbox efficiency (+25 %) or a wrong gear ratio.

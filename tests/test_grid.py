@@ -6,7 +6,7 @@ import pytest
 from qlmujoco.grid import GridMap, MapError, load_map, parse_map
 
 # Counts and target cells of the dissertation's maps (Batista, UFV 2025, Figures 2 and 8; the layouts
-# recovered from the authors' public repositories), as written cell by cell in qlmujoco/models/maps/.
+# recovered from the authors' public repositories), as written cell by cell in models/maps/.
 SHIPPED = {
     "lars_map1": ((16, 10), 29, 131, ((6, 2), (4, 5), (14, 3), (12, 7))),
     "lars_map2": ((16, 10), 25, 135, ((3, 4), (7, 7), (10, 1), (13, 7))),

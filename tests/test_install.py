@@ -1,5 +1,5 @@
 """A non-editable install works outside the checkout: the wheel built from pyproject.toml holds the
-package, its models and maps and the LICENSE, and its console script runs.
+package, its models and maps (from the checkout's top-level ``models/``) and the LICENSE, and its console script runs.
 
 To stay cheap, the scratch venv borrows the running environment's installed dependencies through
 a ``.pth`` line and installs only the qlmujoco wheel (``--no-deps``): building and installing it
@@ -32,9 +32,13 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("install")
     src = tmp / "src"
     src.mkdir()
-    for name in ("pyproject.toml", "README.md", "LICENSE"):
+    for name in ("pyproject.toml", "setup.py", "README.md", "LICENSE"):
         shutil.copy2(ROOT / name, src / name)
-    shutil.copytree(ROOT / "qlmujoco", src / "qlmujoco", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("qlmujoco", "models"):
+        shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+    stray = src / "models" / "pioneer3dx" / "__pycache__"  # as importing make_chassis.py leaves it
+    stray.mkdir()
+    (stray / "make_chassis.cpython-311.pyc").write_bytes(b"not shipped")
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
     subprocess.run(pip + ["wheel", "--no-deps", "-w", str(tmp / "dist"), str(src)], check=True, cwd=tmp)
     (wheel,) = (tmp / "dist").glob("qlmujoco-*.whl")
@@ -56,8 +60,10 @@ def _run(*args, cwd: Path) -> subprocess.CompletedProcess:
 def test_the_wheel_holds_the_package_data_and_the_license_but_no_experiments(installed):
     _, wheel = installed
     names = zipfile.ZipFile(wheel).namelist()
+    # the checkout's top-level models/ folder, shipped as the package data of qlmujoco.models
     assert "qlmujoco/models/maps/lars_map1.txt" in names and "qlmujoco/models/maps/fleet/library_2floor.txt" in names
-    assert "qlmujoco/models/pioneer3dx/pioneer3dx.xml" in names
+    assert "qlmujoco/models/pioneer3dx/pioneer3dx.xml" in names and "qlmujoco/models/pioneer3dx/assets/chassis.stl" in names
+    assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
     assert any(n.startswith("qlmujoco-0.1.0.dist-info/") and n.endswith("LICENSE") for n in names)
     assert not any(n.startswith(("experiments/", "tests/")) for n in names)
 
@@ -78,10 +84,12 @@ def test_the_console_script_lists_every_command_and_runs_one(installed, tmp_path
     assert bad.returncode == 2 and "unknown command 'no_such_command'" in bad.stderr
     # A tiny command: the installed package (not the checkout) loads a shipped map and the robot
     # model from its package data and writes the scene; MuJoCo compiles it.
-    check = ("import qlmujoco, sys; from importlib.util import find_spec; "
-             "print(qlmujoco.__file__); print(find_spec('experiments'))")
+    check = ("import qlmujoco, sys; from importlib.util import find_spec; from qlmujoco import grid, scene; "
+             "print(qlmujoco.__file__); print(find_spec('experiments')); print(grid.MAPS_DIR); print(scene.ROBOT_DIR)")
     where = _run(venv / "bin" / "python", "-c", check, cwd=tmp_path).stdout.split("\n")
-    assert where[0].startswith(str(venv)) and where[1] == "None"
+    package = Path(where[0]).parent
+    assert package.is_relative_to(venv) and where[1] == "None"
+    assert Path(where[2]) == package / "models" / "maps" and Path(where[3]) == package / "models" / "pioneer3dx"
     scene = _run(venv / "bin" / "python", "-m", "qlmujoco.scene", "lars_map1", "-o", "scene.xml", cwd=tmp_path)
     assert scene.returncode == 0, scene.stderr
     load = _run(venv / "bin" / "python", "-c",

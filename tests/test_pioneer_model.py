@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -11,8 +10,9 @@ import pytest
 import trimesh
 
 from qlmujoco.robot import PIONEER_3DX
+from qlmujoco.scene import ROBOT_DIR
 
-MODEL_DIR = Path(__file__).resolve().parent.parent / "qlmujoco" / "models" / "pioneer3dx"
+MODEL_DIR = ROBOT_DIR
 R = PIONEER_3DX.wheel_radius
 TRACK = PIONEER_3DX.track
 

@@ -160,7 +160,7 @@ def test_greedy_breaks_straight_line_ties_towards_the_larger_row_then_column():
 )
 def test_greedy_baselines_reproduce_the_published_tables(map_name, length_cells, turns, bfs_turns):
     # Tables 2 and 3 of the dissertation: Dijkstra length counted in cells including the start
-    # (qlmujoco/models/maps/README.md), turns ignoring the start heading, averaged over the free start cells.
+    # (models/maps/README.md), turns ignoring the start heading, averaged over the free start cells.
     grid_map = load_map(map_name)
     weights = build_mdp(grid_map).weights
     rows = {search: [] for search in ("dijkstra", "bfs")}

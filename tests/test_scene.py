@@ -48,7 +48,7 @@ def test_merged_rectangles_cover_exactly_the_obstacle_cells(name):
 
 def test_lars_map1_obstacle_cells_by_hand(lars1):
     rects = scene.merge_rectangles(lars1.obstacles)
-    # qlmujoco/models/maps/README.md: 29 obstacles, 131 free cells.
+    # models/maps/README.md: 29 obstacles, 131 free cells.
     assert sum((r1 - r0) * (c1 - c0) for r0, c0, r1, c1 in rects) == 29
     # Five separate obstacle regions in the map text (two vertical bars, two blocks, one L), the L
     # needs two boxes: at least six, and greedy merging gives no more than that.
@@ -137,10 +137,10 @@ def test_every_free_cell_centre_clears_shelves_and_walls(name):
 
 
 def test_default_clearance_exceeds_the_chassis_sweep():
-    spec = importlib.util.spec_from_file_location("make_chassis", REPO / "qlmujoco/models/pioneer3dx/make_chassis.py")
+    spec = importlib.util.spec_from_file_location("make_chassis", scene.ROBOT_DIR / "make_chassis.py")
     make_chassis = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(make_chassis)
-    mesh = trimesh.load(REPO / "qlmujoco/models/pioneer3dx/assets/chassis.stl")
+    mesh = trimesh.load(scene.ROBOT_DIR / "assets" / "chassis.stl")
     sweep = make_chassis.sweep_radius(mesh)
     assert sweep == pytest.approx(scene.SWEEP_RADIUS, abs=1e-6)
     wheel_reach = np.hypot(PIONEER_3DX.wheel_radius, PIONEER_3DX.track / 2 + 0.0235)
@@ -154,7 +154,7 @@ def test_robot_starts_at_the_cell_centre_and_heading(lars1, start):
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     body = model.body(scene.ROBOT_BODY).id
-    x, y = 0.5 * start.row + 0.25, 0.5 * start.col + 0.25  # the convention of qlmujoco/models/maps/README.md
+    x, y = 0.5 * start.row + 0.25, 0.5 * start.col + 0.25  # the convention of models/maps/README.md
     np.testing.assert_allclose(data.xpos[body][:2], [x, y], atol=1e-9)
     heading = data.xmat[body].reshape(3, 3)[:, 0]  # the chassis's +x axis in the world
     np.testing.assert_allclose(heading, [np.cos(start.heading * np.pi / 2), np.sin(start.heading * np.pi / 2), 0], atol=1e-9)

@@ -39,7 +39,7 @@ about a second; `qlmujoco.studies.benchmark_layout`). Loading refuses a layout w
 one Q-table would not fit the memory budget (`check_library_size`, 4 GB by default, as the
 single-robot MDP's), before any of them is built.
 
-The shipped layout, ``qlmujoco/models/maps/fleet/library_2floor.txt``, is the dissertation's Figure 14
+The shipped layout, ``models/maps/fleet/library_2floor.txt``, is the dissertation's Figure 14
 (Batista, "Q-Learning-Based UGV Navigation in Warehouse-Like Environments", UFV, 2025).
 """
 
@@ -581,7 +581,7 @@ def _pair_channels(channel_cells, n_floors, n_rows, n_cols, at, source) -> tuple
 def load_library(path: str | FilePath = "library_2floor",
                  memory_budget_bytes: float = DEFAULT_MEMORY_BUDGET_BYTES) -> Library:
     """Load a library file, or a shipped one by name (``"library_2floor"`` ->
-    ``qlmujoco/models/maps/fleet/library_2floor.txt``).
+    ``models/maps/fleet/library_2floor.txt``).
 
     Raises:
         MapError: naming the file: missing, a folder, unreadable, not UTF-8, or any error of

@@ -11,7 +11,7 @@ shelves, so robot-robot contacts are real contacts, and they are counted.
 
 Cell size. The dissertation's simulation used 70 x 70 unit cells for 50 x 50 unit robots (section
 3.4.2), cells 1.4 times the robot's width; with the Pioneer 3-DX's 0.381 m width (datasheet,
-qlmujoco/models/pioneer3dx/README.md) that is ``DISSERTATION_CELL_SIZE`` = 0.533 m. The Pioneer turns about its
+models/pioneer3dx/README.md) that is ``DISSERTATION_CELL_SIZE`` = 0.533 m. The Pioneer turns about its
 axle, and its tail reaches 0.2725 m behind it (`scene.SWEEP_RADIUS`), more than half such a cell:
 two robots standing back to back in neighbouring cells overlap by 2 x 0.2725 - 0.533 = 1.2 cm, and
 a robot turning in place next to another can sweep into it. Cells of at least 2 x 0.2725 =
@@ -83,7 +83,7 @@ from .layout import Library
 from .tasks import CARRY, DONE, TO_BAY
 
 P3DX_WIDTH = 0.381
-"""Pioneer 3-DX body width, m (Adept MobileRobots datasheet; qlmujoco/models/pioneer3dx/README.md)."""
+"""Pioneer 3-DX body width, m (Adept MobileRobots datasheet; models/pioneer3dx/README.md)."""
 CELL_TO_ROBOT_WIDTH = 1.4
 """Cell edge / robot width in the dissertation's simulation (70 / 50 units, section 3.4.2)."""
 DISSERTATION_CELL_SIZE = CELL_TO_ROBOT_WIDTH * P3DX_WIDTH

@@ -80,7 +80,7 @@ TOUR_MAP = "lars_map1"
 PHYSICS_TIMESTEPS = (0.01, 0.00125)
 """The physics steps of the time-step check, s: the model's and one 8 times finer."""
 ROBOT_HALF_WIDTH = 0.381 / 2
-"""Half the robot's width across the wheels, m (P3-DX datasheet: 381 mm; qlmujoco/models/pioneer3dx/README.md)."""
+"""Half the robot's width across the wheels, m (P3-DX datasheet: 381 mm; models/pioneer3dx/README.md)."""
 RECORD_FIELDS = ("map", "controller", "speed_m_s", "runs", "success_rate", "time_s", "battery_energy_j",
                  "motor_energy_j", "mechanical_energy_j", "tracking_rms_m", "tracking_max_m", "shelf_contacts")
 RUN_FIELDS = ("key", "map", "planner", "controller", "speed_m_s", "k_f", "row", "col", "heading", "seed",

@@ -9,7 +9,7 @@ the energy model only, so one run per speed serves every candidate), then finds 
 i_0 (Coulomb drag ``k_t i_0`` at the motor) and the viscous drag b (N m s/rad at the motor, >= 0)
 that minimise the squared difference in watts to the published line, and prints both curves:
 
-    python qlmujoco/models/pioneer3dx/fit_drag.py
+    python models/pioneer3dx/fit_drag.py
 
 The defaults of `qlmujoco.energy.DriveTrain` are its result, rounded.
 """

@@ -6,8 +6,8 @@ Pioneer's front and rear sonar rings are arcs, with a rectangular well cut into 
 drive wheels. All lengths are metres, in the robot frame: origin on the ground under the midpoint
 of the wheel axle, x forward, y left, z up.
 
-    python qlmujoco/models/pioneer3dx/make_chassis.py            # rewrite assets/chassis.stl
-    python qlmujoco/models/pioneer3dx/make_chassis.py -o X.stl   # write elsewhere
+    python models/pioneer3dx/make_chassis.py            # rewrite assets/chassis.stl
+    python models/pioneer3dx/make_chassis.py -o X.stl   # write elsewhere
 
 The output is deterministic (same bytes on every run); tests check that the committed mesh is what
 this script makes.
