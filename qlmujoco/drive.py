@@ -18,7 +18,7 @@ accelerations. `DriveLoop` models that chain, each part switchable:
    the firmware's factory values TransAccel = TransDecel = 300 mm/s^2 and RotAccel = RotDecel =
    100 deg/s^2 (Pioneer 3 Operations Manual, MobileRobots 2006, ARCOS FLASH parameter table, as
    quoted by Pioneer users; MobileRobots' MobileSim uses 0.3 m/s^2, 0.6 m/s^2 and 100 deg/s^2 for
-   its p3dx model). Sources in the README's "Physical execution in MuJoCo".
+   its p3dx model). Sources in docs/robot_model.md, "Physical execution in MuJoCo".
 4. **yaw-rate cap** ``max_yaw_rate`` (default 300 deg/s, the P3-DX datasheet's top rotation speed).
 
 The setpoints are then turned into wheel speeds (`control.wheel_commands`, which keeps the

@@ -38,8 +38,8 @@ the robot's image and not under the caption band.
 
 Speed: ``python -m experiments.benchmark_render`` measures the frame rate at 640 x 480 through EGL
 on Mesa's software rasteriser (path and trail overlays included; the caption and target numbers,
-drawn with Pillow, cost 3 to 20 % more, measured on the loaded shared machine). The README gives
-the time of a whole video.
+drawn with Pillow, cost 3 to 20 % more, measured on the loaded shared machine). docs/robot_model.md
+("Videos") gives the time of a whole video.
 """
 
 from __future__ import annotations

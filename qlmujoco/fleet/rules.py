@@ -26,11 +26,11 @@ RULES the text leaves open, chosen here (and nowhere else):
 1. N_cells = 27, so that the distance term is ``-D_M / 54`` as in the authors' code (their
    ``distance / (2 * (2 * row + row))``); the text does not define N_cells. Halved (13.5),
    doubled (54) or all 162 cells, the success rates move within the spread between training
-   seeds (README; ``python -m experiments.library_multiagent --n-cells X`` measures it).
+   seeds (docs/library_fleet.md; ``python -m experiments.library_multiagent --n-cells X`` measures it).
 2. D_M across floors goes through the nearest channel, the ride counting as one move (layout).
    The authors' code stacks the floors into one 18 x 9 grid and takes the plain Manhattan
    distance on it, without the detour to the channel (`stacked_manhattan`; ``--distance
-   stacked`` of the study measures it, README).
+   stacked`` of the study measures it, docs/library_fleet.md).
 3. Decisions are sequential within a step, in robot index order (section 3.4's video: "the
    yellow robot making a choice, followed by the blue robot's decision"; the authors' code does
    the same): robot i observes its state after robots 0..i-1 have moved and moves at once. So
@@ -52,8 +52,8 @@ RULES the text leaves open, chosen here (and nowhere else):
 9. Curriculum levels, sources and transfers, stage 4's budget, the convergence certificate:
    `train.RULES`.
 
-DEPARTURES from the authors' code (Hiago013/rl-multiagent-transfer, read for this; README
-"Multi-robot library" gives each one's measured effect where there is one):
+DEPARTURES from the authors' code (Hiago013/rl-multiagent-transfer, read for this;
+docs/library_fleet.md gives each one's measured effect where there is one):
 
 - Hand-over after a floor-1 delivery: theirs (evaluation, ``view.py`` with ``multi_agent.step``:
   ``if flag == 2 and gp < 81``) hands the next book out on the first floor-0 cell, ours at the

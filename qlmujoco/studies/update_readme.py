@@ -1,6 +1,11 @@
-"""Fill the generated blocks of README.md from the runs' ``results/<map>/summary.json``.
+"""Fill the generated blocks of README.md and docs/*.md from the runs' ``results/<map>/summary.json``.
 
-    python -m experiments.update_readme [--readme README.md] [--results results] [--check]
+    python -m experiments.update_readme [--readme FILE ...] [--results results] [--check]
+
+Run in the root of a checkout: by default it fills ``README.md`` and every ``docs/*.md`` page
+(the grid studies' tables are in ``docs/grid_studies.md``); ``--readme FILE`` (repeatable) names
+the files instead. Every file is read and filled before any is written, so an error leaves all
+of them as they were.
 
 A block is the text between ``<!-- generated:KIND:MAP -->`` and ``<!-- /generated -->``; the
 markers stay, the text between them is replaced. Kinds:
@@ -90,28 +95,47 @@ def fill(text: str, results: FilePath, source: str = "README.md") -> str:
     return BLOCK.sub(replace, text)
 
 
+def default_files(root: FilePath = FilePath(".")) -> list[FilePath]:
+    """``README.md`` and every ``docs/*.md`` page under ``root`` (a checkout's root).
+
+    Raises:
+        ValueError: ``root`` holds no README.md (not a checkout's root), in one line.
+    """
+    readme = root / "README.md"
+    if not readme.is_file():
+        where = "here" if root == FilePath(".") else str(root)
+        raise ValueError(f"{readme}: no such file {where}: run update_readme in the root of a checkout, "
+                         "or name the files with --readme FILE")
+    return [readme] + sorted((root / "docs").glob("*.md"))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog=commands.prog("update_readme"), description=__doc__.splitlines()[0])
-    ap.add_argument("--readme", type=FilePath, default=FilePath("README.md"), help="file to fill (default README.md)")
+    ap.add_argument("--readme", type=FilePath, action="append", metavar="FILE",
+                    help="a file to fill (repeatable; default README.md and docs/*.md of the current folder)")
     ap.add_argument("--results", type=FilePath, default=FilePath("results"), help="results folder (default results)")
     ap.add_argument("--check", action="store_true", help="change nothing; exit 1 if a block is out of date")
     args = ap.parse_args(argv)
     try:
-        old = args.readme.read_text(encoding="utf-8")
-        new = fill(old, args.results, str(args.readme))
+        files = args.readme or default_files()
+        texts = {f: f.read_text(encoding="utf-8") for f in files}
+        filled = {f: fill(old, args.results, str(f)) for f, old in texts.items()}
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    blocks = len(BLOCK.findall(old))
-    if args.check:
-        print(f"{args.readme}: {blocks} generated blocks, {'up to date' if new == old else 'OUT OF DATE'}")
-        return 0 if new == old else 1
-    if new != old:
-        write_text(args.readme, new)
-    print(f"{args.readme}: {blocks} generated blocks filled from {args.results}/"
-          f"{'' if new != old else ' (no change)'}")
-    return 0
+    for f, old in texts.items():
+        new, blocks = filled[f], len(BLOCK.findall(old))
+        if args.check:
+            print(f"{f}: {_blocks(blocks)}, {'up to date' if new == old else 'OUT OF DATE'}")
+        else:
+            if new != old:
+                write_text(f, new)
+            print(f"{f}: {_blocks(blocks)} filled from {args.results}/{'' if new != old else ' (no change)'}")
+    return 1 if args.check and any(filled[f] != texts[f] for f in files) else 0
 
+
+def _blocks(n: int) -> str:
+    return f"{n} generated block{'' if n == 1 else 's'}"
 
 if __name__ == "__main__":
     sys.exit(main())
