@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from qlmujoco.kernel_cache import source_hash
 from qlmujoco.studies.commands import COMMANDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -90,6 +91,11 @@ def test_the_console_script_lists_every_command_and_runs_one(installed, tmp_path
     package = Path(where[0]).parent
     assert package.is_relative_to(venv) and where[1] == "None"
     assert Path(where[2]) == package / "models" / "maps" and Path(where[3]) == package / "models" / "pioneer3dx"
+    # The same source hash as this checkout's, so the installed package and the checkout share one
+    # folder of compiled kernels (and PackageCacheLocator makes its files the same at any path).
+    installed_hash = _run(venv / "bin" / "python", "-c", "from qlmujoco.kernel_cache import source_hash; "
+                          "print(source_hash())", cwd=tmp_path).stdout.strip()
+    assert installed_hash == source_hash()
     scene = _run(venv / "bin" / "python", "-m", "qlmujoco.scene", "lars_map1", "-o", "scene.xml", cwd=tmp_path)
     assert scene.returncode == 0, scene.stderr
     load = _run(venv / "bin" / "python", "-c",

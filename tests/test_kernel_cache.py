@@ -2,6 +2,7 @@
 a stale kernel in use."""
 
 import os
+import pickle
 import re
 import shutil
 import subprocess
@@ -105,14 +106,75 @@ def test_an_unwritable_root_falls_back_to_the_next_one(tmp_path, monkeypatch):
     assert folder == tmp_path / "xdg" / "qlmujoco" / f"kernels-{source_hash()}"
 
 
-def test_warm_means_the_folder_holds_compiled_kernels(tmp_path, monkeypatch):
+def _index(folder, name, version):
+    """An index file as numba writes it: a pickle of numba's version first."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / name).write_bytes(pickle.dumps(version) + b"rest")
+
+
+def test_warm_means_an_index_of_this_numba_and_python_in_the_package_subfolder(tmp_path, monkeypatch):
     monkeypatch.setattr(kernel_cache, "_FOLDER", tmp_path / "kernels-x")
     (tmp_path / "kernels-x").mkdir()
     assert qlmujoco.kernel_cache_dir() == tmp_path / "kernels-x"
+    assert kernel_cache.kernels_subfolder() == tmp_path / "kernels-x" / "qlmujoco"
     assert not qlmujoco.kernel_cache_is_warm()
-    (tmp_path / "kernels-x" / "qlmujoco_abc").mkdir()
-    (tmp_path / "kernels-x" / "qlmujoco_abc" / "grid._flood_fill-12.py311.nbi").write_bytes(b"")
+    py = f"py{sys.version_info[0]}{sys.version_info[1]}{sys.abiflags}"
+    # numba's per-path subfolder of another copy, another numba, another Python: none counts
+    _index(tmp_path / "kernels-x" / "qlmujoco_0123abcd", f"grid._flood_fill-12.{py}.nbi", numba.__version__)
+    _index(tmp_path / "kernels-x" / "qlmujoco", f"grid._flood_fill-12.{py}.nbi", "0.1.0")
+    _index(tmp_path / "kernels-x" / "qlmujoco", "grid._flood_fill-12.py27.nbi", numba.__version__)
+    (tmp_path / "kernels-x" / "qlmujoco" / f"search.bfs-3.{py}.nbi").write_bytes(b"")  # cut off
+    assert not qlmujoco.kernel_cache_is_warm()
+    _index(tmp_path / "kernels-x" / "qlmujoco", f"grid._flood_fill-12.{py}.nbi", numba.__version__)
     assert qlmujoco.kernel_cache_is_warm()
+
+
+def test_the_subfolder_is_named_by_the_modules_place_in_the_package(tmp_path):
+    assert kernel_cache.package_subfolder(PACKAGE_DIR / "grid.py") == "qlmujoco"
+    assert kernel_cache.package_subfolder(PACKAGE_DIR / "fleet" / "kernels.py") == "qlmujoco.fleet"
+    assert kernel_cache.package_subfolder(tmp_path / "qlmujoco" / "grid.py") is None  # another copy
+    assert numba.config.CACHE_LOCATOR_CLASSES == kernel_cache.LOCATORS
+
+
+TWO_COPIES = textwrap.dedent(
+    """
+    import sys
+    sys.path.insert(0, {root!r})
+    import numpy as np
+    import qlmujoco
+    warm = qlmujoco.kernel_cache_is_warm()
+    from qlmujoco.grid import _flood_fill
+    _flood_fill(np.zeros((2, 3), dtype=np.bool_), 0, 0)
+    stats = _flood_fill.stats
+    print(qlmujoco.__file__, warm, sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+    """
+)
+
+
+def _run_copy(root, cache):
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PYTHONPATH")}
+    env["QLMUJOCO_CACHE_DIR"] = str(cache)
+    proc = subprocess.run([sys.executable, "-c", TWO_COPIES.format(root=str(root))], capture_output=True, text=True,
+                          env=env, timeout=300, cwd=root)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    where, warm, hits, misses = proc.stdout.split()
+    assert Path(where).is_relative_to(root)
+    return warm == "True", int(hits), int(misses)
+
+
+def test_two_copies_of_the_same_source_at_different_paths_share_the_compiled_kernels(tmp_path):
+    # A second clone or an installed wheel of the same source: the kernels compiled by the first
+    # copy are loaded by the second, and "warm" (the command's "loading them from the cache")
+    # is said exactly when they are.
+    first, second = tmp_path / "clone_one", tmp_path / "elsewhere" / "clone_two"
+    for root in (first, second):
+        shutil.copytree(PACKAGE_DIR, root / "qlmujoco", ignore=shutil.ignore_patterns("__pycache__"))
+    cache = tmp_path / "cache"
+    assert _run_copy(first, cache) == (False, 0, 1)  # empty cache: compiled, and said so
+    assert _run_copy(second, cache) == (True, 1, 0)  # the other path: loaded, and said so
+    (second / "qlmujoco" / "grid.py").write_text((second / "qlmujoco" / "grid.py").read_text() + "\n# edited\n")
+    assert _run_copy(second, cache) == (False, 0, 1)  # another source: a new folder, compiled
+    assert len(list(cache.glob("kernels-*"))) == 2
 
 
 def test_the_studies_are_outside_the_hash_because_no_kernel_can_depend_on_them(tmp_path):
