@@ -243,6 +243,26 @@ def _draw_path(ax, path: Path, grid_map: GridMap) -> list[int]:
     return order
 
 
+PATHS_EXTRA_H = 1.5
+"""Inches of `plot_paths`'s figure above and below its panels (title, legend)."""
+SCREEN_ASPECT = 1.6
+"""Width over height of the screen a figure is fitted to (16:10)."""
+
+
+def panel_grid(n: int, panel_w: float, panel_h: float, extra_h: float = 0.0,
+               aspect: float = SCREEN_ASPECT) -> tuple[int, int]:
+    """(rows, columns) for ``n`` panels of ``panel_w`` x ``panel_h`` inches, filled row by row,
+    whose figure (``extra_h`` inches taller for its title and legend) is closest in shape to
+    ``aspect`` (width / height; by the ratio's logarithm, so twice too wide weighs as twice too
+    tall); of two equally close, the one with fewer empty panels, then the one with fewer columns."""
+    def cost(c: int) -> tuple[float, int]:
+        r = math.ceil(n / c)
+        return abs(math.log(panel_w * c / (panel_h * r + extra_h) / aspect)), r * c - n
+
+    c = min(range(1, max(1, n) + 1), key=cost)
+    return math.ceil(max(1, n) / c), c
+
+
 def plot_paths(path: str | os.PathLike, grid_map: GridMap, paths: dict[str, Path], display: dict[str, str], title: str = "") -> None:
     """Draw each planner's path on the map, one panel per planner (like dissertation Figures 11
     and 12): obstacles dark, targets green with their numbers, the legs between targets in the
@@ -250,7 +270,8 @@ def plot_paths(path: str | os.PathLike, grid_map: GridMap, paths: dict[str, Path
     arrow along each straight run, the start pose (dot and heading arrow) and the end (square).
 
     Rows run down the page and columns to the right, as in the map file and in the video's top
-    camera; the axes are labelled in cells with their size in metres.
+    camera; the axes are labelled in cells with their size in metres. The panels fill rows
+    (`panel_grid`), so that the figure has about a screen's shape on a tall or a wide map.
     """
     import matplotlib
 
@@ -265,11 +286,14 @@ def plot_paths(path: str | os.PathLike, grid_map: GridMap, paths: dict[str, Path
     rows, cols = grid_map.shape
     panel_h = 4.6
     panel_w = max(2.4, panel_h * (cols + 1) / (rows + 1)) + 0.4
-    fig_h = panel_h + 1.5
-    fig, axes = plt.subplots(1, n, figsize=(panel_w * n, fig_h), dpi=120, squeeze=False)
+    grid_rows, grid_cols = panel_grid(n, panel_w, panel_h, PATHS_EXTRA_H)
+    fig_h = panel_h * grid_rows + PATHS_EXTRA_H
+    fig, axes = plt.subplots(grid_rows, grid_cols, figsize=(panel_w * grid_cols, fig_h), dpi=120, squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
     s = grid_map.cell_size
     n_legs = 0
-    for ax, (name, p) in zip(axes[0], paths.items()):
+    for ax, (name, p) in zip(axes.flat, paths.items()):
         ax.imshow(grid_map.obstacles, cmap="Greys", vmin=0, vmax=1.4, origin="upper",
                   extent=(-0.5, cols - 0.5, rows - 0.5, -0.5))
         for i, (r, c) in enumerate(grid_map.targets):
@@ -290,7 +314,8 @@ def plot_paths(path: str | os.PathLike, grid_map: GridMap, paths: dict[str, Path
         ax.set_xlabel(f"column ({s:g} m cells, +y)", fontsize=8)
         ax.set_xlim(-0.5, cols - 0.5)
         ax.set_ylim(rows - 0.5, -0.5)
-    axes[0][0].set_ylabel(f"row ({s:g} m cells, +x)", fontsize=8)
+    for row in axes:
+        row[0].set_ylabel(f"row ({s:g} m cells, +x)", fontsize=8)
     handles = [
         Line2D([], [], marker="o", color="black", ls="-", lw=2, ms=6, label="start and heading"),
         Line2D([], [], marker="s", mfc="white", mec="black", mew=2, ls="", ms=7, label="end"),
