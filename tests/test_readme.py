@@ -173,9 +173,14 @@ def _outside_code(text: str) -> str:
     return re.sub(r"^```.*?^```$", "", text, flags=re.S | re.M)
 
 
-@pytest.mark.parametrize("page", sorted(DOCS))
+LINKING = {**DOCS, **{name: (ROOT / name).read_text(encoding="utf-8")
+                      for name in ("models/pioneer3dx/README.md", "models/maps/README.md")}}
+"""The documentation and the model's and maps' READMEs, which link to it."""
+
+
+@pytest.mark.parametrize("page", sorted(LINKING))
 def test_every_link_of_the_page_leads_to_a_file_and_heading_that_exist(page):
-    text = _outside_code(DOCS[page])
+    text = _outside_code(LINKING[page])
     links = re.findall(r"\]\(([^)\s]+)\)", text)
     assert links or page != "README.md"
     for link in links:
