@@ -45,6 +45,16 @@ def test_this_checkout_reads_the_top_level_models_folder():
     assert grid.load_map("lars_map1").name == "lars_map1"
 
 
+def test_no_model_or_map_file_is_left_inside_the_package_folder():
+    # A branch that added a new folder under the old qlmujoco/models/ (say maps/league/) merges
+    # without a word and leaves it there, where MAPS_DIR does not look and the wheel does not ship.
+    old = REPO / "qlmujoco" / "models"
+    left = sorted(p.relative_to(REPO).as_posix() for p in old.rglob("*")
+                  if p.is_file() and "__pycache__" not in p.parts) if old.exists() else []
+    assert not left, (f"{len(left)} file{'' if len(left) == 1 else 's'} under qlmujoco/models/, e.g. {left[0]}: "
+                      "move them to the top-level models/ (git mv qlmujoco/models/maps/X models/maps/X)")
+
+
 def test_the_robots_scene_loads_from_the_checkout_as_in_menagerie():
     # models/pioneer3dx/scene.xml includes pioneer3dx.xml and finds assets/ by relative paths
     model = mujoco.MjModel.from_xml_path(str(REPO / "models" / "pioneer3dx" / "scene.xml"))
