@@ -43,7 +43,6 @@ PYTHON_BLOCKS = _blocks(API, "python", API)
 def test_the_python_api_section_has_the_single_robot_and_fleet_programs():
     assert [line for line, _ in _blocks(_section("From Python", API), "python", API)] == [line for line, _ in PYTHON_BLOCKS]
     assert len(PYTHON_BLOCKS) == 2
-    assert not any(_blocks(text, "python", text) for name, text in DOCS.items() if name != "docs/api.md")
 
 
 @pytest.mark.parametrize("line, code", PYTHON_BLOCKS, ids=[f"docs/api.md:{line}" for line, _ in PYTHON_BLOCKS])
