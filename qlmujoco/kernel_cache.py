@@ -127,49 +127,36 @@ def package_subfolder(py_file: str | os.PathLike) -> str | None:
     return ".".join((PACKAGE_DIR.name,) + rel.parts[:-1])
 
 
+try:  # numba 0.62 and later: pluggable locators, numba's own ones public
+    from numba.core.caching import UserProvidedCacheLocator as _NumbaLocator
+    from numba.core.config import CACHE_LOCATOR_CLASSES as _  # noqa: F401
+except ImportError:
+    _NumbaLocator = None
+
+if _NumbaLocator is not None:
+    class PackageCacheLocator(_NumbaLocator):
+        """numba's locator for ``NUMBA_CACHE_DIR``, for this package's modules only, with the
+        subfolder named by the module's place in the package (`package_subfolder`) instead of a
+        hash of its absolute folder, and the index stamped with the SHA-256 of the module's bytes
+        (not its path or modification time)."""
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if package_subfolder(py_file) is None:
+                return None  # not ours: the next locator in LOCATORS
+            return super().from_function(py_func, py_file)
+
+        @classmethod
+        def get_suitable_cache_subpath(cls, py_file):
+            return package_subfolder(py_file)
+
+        def get_source_stamp(self):
+            return hashlib.sha256(Path(self._py_file).read_bytes()).hexdigest()
+
+
 def _locator_class():
     """`PackageCacheLocator`, or None where numba has no pluggable locators (before 0.62)."""
-    import numba.core.caching as caching
-    from numba.core import config
-
-    base = getattr(caching, "UserProvidedCacheLocator", None)
-    if base is None or not hasattr(config, "CACHE_LOCATOR_CLASSES"):
-        return None
-    global _LOCATOR
-    if _LOCATOR is None:
-        class PackageCacheLocator(base):
-            """numba's locator for ``NUMBA_CACHE_DIR``, for this package's modules only, with the
-            subfolder named by the module's place in the package (`package_subfolder`) instead
-            of a hash of its absolute folder, and the index stamped with the SHA-256 of the
-            module's bytes (not its path or modification time)."""
-
-            @classmethod
-            def from_function(cls, py_func, py_file):
-                if package_subfolder(py_file) is None:
-                    return None  # not ours: the next locator in LOCATORS
-                return super().from_function(py_func, py_file)
-
-            @classmethod
-            def get_suitable_cache_subpath(cls, py_file):
-                return package_subfolder(py_file)
-
-            def get_source_stamp(self):
-                return hashlib.sha256(Path(self._py_file).read_bytes()).hexdigest()
-
-        PackageCacheLocator.__module__ = __name__
-        _LOCATOR = PackageCacheLocator
-    return _LOCATOR
-
-
-_LOCATOR = None
-
-
-def __getattr__(name: str):
-    # numba imports "qlmujoco.kernel_cache.PackageCacheLocator" by name; the class is built on
-    # first use so that importing this module does not import numba.
-    if name == "PackageCacheLocator" and _locator_class() is not None:
-        return _LOCATOR
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return None if _NumbaLocator is None else PackageCacheLocator
 
 
 _FOLDER: Path | None = None
