@@ -2,6 +2,7 @@
 and inside the package once installed; the package finds them in either place."""
 
 import shutil
+import subprocess
 from pathlib import Path
 
 import mujoco
@@ -53,6 +54,24 @@ def test_no_model_or_map_file_is_left_inside_the_package_folder():
                   if p.is_file() and "__pycache__" not in p.parts) if old.exists() else []
     assert not left, (f"{len(left)} file{'' if len(left) == 1 else 's'} under qlmujoco/models/, e.g. {left[0]}: "
                       "move them to the top-level models/ (git mv qlmujoco/models/maps/X models/maps/X)")
+
+
+KNOWING = ("tests/test_model_files.py", "tests/test_install.py")
+"""Files that name qlmujoco/models/ on purpose: this test, and the wheel's file names."""
+
+
+def test_no_file_names_the_old_place_of_the_models():
+    # Docs and doc strings name models/ (the checkout's); qlmujoco/models/ only as the installed
+    # package's place. A branch written before the move and merged after it may bring the old name.
+    files = subprocess.run(["git", "ls-files", "*.py", "*.md", "*.toml", "*.txt", "*.cfg", "*.yml"], cwd=REPO,
+                           capture_output=True, text=True)
+    if files.returncode != 0:
+        pytest.skip("not a git checkout")
+    stale = [f"{name}:{i}" for name in files.stdout.split() if name not in KNOWING
+             and (REPO / name).is_file()
+             for i, line in enumerate((REPO / name).read_text(encoding="utf-8", errors="replace").splitlines(), 1)
+             if "qlmujoco/models/" in line and "install" not in line.lower()]
+    assert not stale, f"qlmujoco/models/ named where models/ is meant: {', '.join(stale[:10])}"
 
 
 def test_the_robots_scene_loads_from_the_checkout_as_in_menagerie():
