@@ -3,8 +3,9 @@
 Okumura, "LaCAM: Search-Based Algorithm for Quick Multi-Agent Pathfinding", AAAI 2023,
 Algorithm 1 and 2. A high-level node is a configuration (every robot's cell, and heading in the
 rotation model) with a lazily grown tree of low-level constraints: a constraint fixes the next
-cell of the first k robots in the node's priority order (k = its depth; each child adds the next
-robot, one child per cell it may pick, in random order). Each time a node is visited, one
+state of the first k robots in the node's priority order (k = its depth; each child adds the next
+robot, one child per state it may reach: a cell, or in the rotation model forward, a turn or a
+wait; nearest its goal first, ties at random, where the paper takes a random order). Each time a node is visited, one
 constraint is taken off its tree (breadth first) and PIBT (`qlmujoco.mapf.pibt`, compiled) is
 run with those robots fixed; a new configuration becomes a child node on top of the stack; a
 known one is put back on top of the stack (as LaCAM* does: Okumura, "Improving LaCAM for Scalable
@@ -15,17 +16,21 @@ exists (LaCAM is complete: the constraint trees enumerate every successor of eve
 configuration reached). It does not rewire costs, so it is not optimal (LaCAM* is).
 
 Priorities per node, as in the paper: at the start the distance to the goal over the largest
-distance (farther first) plus, lifelong, the steps since the goal was set; a child adds one for
-every robot not on its goal and drops to the fractional part for a robot on it.
+distance (farther first); a child adds one for every robot not on its goal and drops to the
+fractional part for a robot on it. Lifelong, the start's are `qlmujoco.mapf.pibt.PIBTPlanner`'s
+(steps since the goal was set plus a tie-break fixed per robot by the seed): a fractional part
+drawn afresh from the distances every step reorders robots that wait side by side, and in the
+rotation model that costs most of the throughput (measured: 7 against 58 goals in 80 steps for 8
+robots on 24 cells).
 
 Lifelong (`LaCAMPlanner`): each step searches from the current configuration to the current
 goals within the step's time limit and executes the plan's first step; when the time runs out
 first it falls back to the first successor it generated, the unconstrained PIBT step (as LaCAM
 naturally does: that is its first node's first configuration). Robots that share a goal (possible
 in a lifelong task stream) need not all stand on it: only the first of them counts for the goal
-test. The rotation model uses `qlmujoco.mapf.pibt`'s adaptation; the constraints then fix the
-cell PIBT picks, which a robot may turn towards instead of entering, so completeness is claimed
-for grid4 only.
+test. The rotation model uses `qlmujoco.mapf.pibt`'s adaptation for the robots a constraint does
+not fix; as the constraints enumerate every action of every robot, the search stays complete
+over (cell, heading) configurations.
 """
 
 from __future__ import annotations
@@ -41,12 +46,13 @@ from .pibt import _pibt_step, check_follow, check_robots, warm_up
 
 
 class _Constraint:
-    """Robot ``agent`` picks ``node``; with its parents, the first ``depth`` robots of the order."""
+    """Robot ``agent`` goes to ``node`` (at ``head``ing, rotation model; else -1); with its
+    parents, the first ``depth`` robots of the order."""
 
-    __slots__ = ("parent", "agent", "node", "depth")
+    __slots__ = ("parent", "agent", "node", "head", "depth")
 
-    def __init__(self, parent, agent: int, node: int, depth: int) -> None:
-        self.parent, self.agent, self.node, self.depth = parent, agent, node, depth
+    def __init__(self, parent, agent: int, node: int, head: int, depth: int) -> None:
+        self.parent, self.agent, self.node, self.head, self.depth = parent, agent, node, head, depth
 
 
 class _Node:
@@ -55,7 +61,7 @@ class _Node:
     def __init__(self, pos, head, parent, priority) -> None:
         self.pos, self.head, self.parent, self.priority = pos, head, parent, priority
         self.order = np.argsort(-priority, kind="stable")
-        self.tree = deque([_Constraint(None, -1, -1, 0)])
+        self.tree = deque([_Constraint(None, -1, -1, -1, 0)])
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,7 @@ def search(graph: Graph, table: np.ndarray, slots: np.ndarray, starts: np.ndarra
     first = None
     generated = 0
     while stack:
-        if time.perf_counter() > deadline:
+        if first is not None and time.perf_counter() > deadline:  # PIBT's step is always made
             return SearchResult(None, None, "timeout", generated, first)
         node = stack[-1]
         if np.array_equal(node.pos[needs], goals[needs]):
@@ -105,19 +111,19 @@ def search(graph: Graph, table: np.ndarray, slots: np.ndarray, starts: np.ndarra
         c = node.tree.popleft()
         if c.depth < n:
             i = int(node.order[c.depth])
-            v = int(node.pos[i])
-            cells = [v] + [int(u) for u in nb[v] if u >= 0]
-            for j in rng.permutation(len(cells)):
-                node.tree.append(_Constraint(c, i, cells[j], c.depth + 1))
+            for v, h in _successors(table, slots[i], nb, int(node.pos[i]), int(node.head[i]), rotation, rng):
+                node.tree.append(_Constraint(c, i, v, h, c.depth + 1))
         fixed = np.full(n, -1, dtype=np.int64)
+        fixed_head = np.full(n, -1, dtype=np.int64)
         k = c
         while k.depth > 0:
             fixed[k.agent] = k.node
+            fixed_head[k.agent] = k.head
             k = k.parent
         next_pos = np.empty(n, dtype=np.int32)
         next_head = np.empty(n, dtype=np.int64)
         ok = _pibt_step(table, slots, nb, node.pos, node.head, rotation, node.order, rng.random((n, 5)), follow,
-                        occupied, reserved, fixed, next_pos, next_head)
+                        occupied, reserved, fixed, fixed_head, next_pos, next_head)
         if not ok:
             continue
         pos = next_pos.astype(np.int64)
@@ -136,6 +142,21 @@ def search(graph: Graph, table: np.ndarray, slots: np.ndarray, starts: np.ndarra
         explored[key] = child
         stack.append(child)
     return SearchResult(None, None, "no_solution", generated, first)
+
+
+def _successors(table, slot, nb, v: int, h: int, rotation: bool, rng) -> list[tuple[int, int]]:
+    """One robot's next states, (cell, heading; -1 for grid4), nearest the goal first, ties at
+    random: the order in which the constraint tree tries them."""
+    if rotation:
+        states = [(v, h), (v, (h + 1) % 4), (v, (h + 3) % 4)]
+        if nb[v, h] >= 0:
+            states.append((int(nb[v, h]), h))
+        dist = [table[slot, u, g] for u, g in states]
+    else:
+        states = [(v, -1)] + [(int(u), -1) for u in nb[v] if u >= 0]
+        dist = [table[slot, u, 0] for u, _ in states]
+    keys = np.asarray(dist, dtype=np.float64) + rng.random(len(states))
+    return [states[j] for j in np.argsort(keys)]
 
 
 def _plan_back(node: _Node, rotation: bool, generated: int, first) -> SearchResult:
@@ -199,6 +220,7 @@ class LaCAMPlanner:
         self.cache = DistanceCache(graph, action_model, self.cache_bytes)
         self.n_robots = int(n_robots)
         self.rng = np.random.default_rng(seed)
+        self.epsilon = self.rng.permutation(self.n_robots) / (self.n_robots + 1.0)
         self.elapsed = np.zeros(self.n_robots, dtype=np.int64)
         self._last_goals = np.full(self.n_robots, -1, dtype=np.int64)
         self._occupied = np.full(graph.n_nodes, -1, dtype=np.int32)
@@ -221,7 +243,7 @@ class LaCAMPlanner:
         table = self.cache.table
         table = table.reshape(table.shape[0], table.shape[1], -1)
         head = hd if self.rotation else None
-        priority = self.elapsed + initial_priority(table, slots, pos, head)
+        priority = self.elapsed + self.epsilon  # PIBTPlanner's: a fixed tie-break keeps the order
         deadline = started + self.time_fraction * time_limit_s
         result = search(self.graph, table, slots, pos, head, gl, _needs(gl), priority, self._follow, self.rng,
                         deadline, self._occupied, self._reserved)

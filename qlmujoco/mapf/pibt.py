@@ -41,7 +41,7 @@ import time
 import numba
 import numpy as np
 
-from .graph import ACTION_MODELS, DistanceCache, Graph
+from .graph import ACTION_MODELS, DistanceCache, Graph, grid_graph
 
 FOLLOW_RULES = ("any", "lower", "none")
 TIEBREAKS = ("seeded", "index")
@@ -154,9 +154,11 @@ def _pibt_root(root, table, slots, neighbors, pos, head, rotation, noise, follow
 
 
 @numba.njit(cache=True)
-def _rotation_actions(table, slots, neighbors, pos, head, nxt, reserved, next_pos, next_head):
+def _rotation_actions(table, slots, neighbors, pos, head, nxt, reserved, fixed_head, next_pos, next_head):
     """Turn PIBT's cells into rotation-model actions (module docstring): forward only into the
-    cell ahead and only if its holder leaves; otherwise turn or wait in place."""
+    cell ahead and only if its holder leaves; otherwise turn or wait in place. A robot with
+    ``fixed_head[i] >= 0`` (LaCAM's constraint on its whole next state) takes that heading, and
+    its forward move (``nxt[i]`` ahead) must stand: returns False if a chain of waits stops it."""
     n = pos.shape[0]
     moving = np.zeros(n, dtype=np.bool_)
     stack = np.empty(n, dtype=np.int64)
@@ -164,7 +166,10 @@ def _rotation_actions(table, slots, neighbors, pos, head, nxt, reserved, next_po
     for i in range(n):
         v, h, u, s = pos[i], head[i], nxt[i], slots[i]
         next_head[i] = h
-        if u == v:
+        if fixed_head[i] >= 0:
+            next_head[i] = fixed_head[i]
+            moving[i] = u != v
+        elif u == v:
             best = table[s, v, h]
             for turned in ((h + 1) % 4, (h + 3) % 4):
                 if table[s, v, turned] < best:
@@ -193,20 +198,24 @@ def _rotation_actions(table, slots, neighbors, pos, head, nxt, reserved, next_po
         k = stack[top]
         j = reserved[pos[k]]
         if j >= 0 and j != k and moving[j]:
+            if fixed_head[j] >= 0:
+                return False
             moving[j] = False
             stack[top] = j
             top += 1
     for i in range(n):
         next_pos[i] = nxt[i] if moving[i] else pos[i]
+    return True
 
 
 @numba.njit(cache=True)
 def _pibt_step(table, slots, neighbors, pos, head, rotation, order, noise, follow, occupied, reserved,
-               fixed, next_pos, next_head):
+               fixed, fixed_head, next_pos, next_head):
     """One PIBT step for all robots (``order``: highest priority first); returns False when
     the fixed cells (``fixed[i] >= 0``: robot i must pick that cell, LaCAM's constraints; -1
-    elsewhere) admit no valid step. ``occupied`` and ``reserved`` (int32 (n_nodes,)) are all -1
-    on entry and on return."""
+    elsewhere; with the rotation model ``fixed_head[i]`` its next heading, a turn or wait when
+    the cell is its own) admit no valid step. ``occupied`` and ``reserved`` (int32 (n_nodes,))
+    are all -1 on entry and on return."""
     n = pos.shape[0]
     for i in range(n):
         occupied[pos[i]] = i
@@ -237,7 +246,9 @@ def _pibt_step(table, slots, neighbors, pos, head, rotation, order, noise, follo
                     break
     if not failed[0]:
         if rotation:
-            _rotation_actions(table, slots, neighbors, pos, head, nxt, reserved, next_pos, next_head)
+            if not _rotation_actions(table, slots, neighbors, pos, head, nxt, reserved, fixed_head, next_pos,
+                                     next_head):
+                failed[0] = True
         else:
             for i in range(n):
                 next_pos[i] = nxt[i]
@@ -252,16 +263,18 @@ _WARM: set = set()
 
 
 def warm_up(rotation: bool) -> None:
-    """Compile (or load from the kernel cache) `_pibt_step` for one action model, once per
-    process, on a 1 x 2 grid: so that no planning clock ever runs over a compilation."""
+    """Compile (or load from the kernel cache) `_pibt_step` and the distance kernels for one
+    action model, once per process, on a 1 x 2 grid: so that no planning clock ever runs over a
+    compilation."""
     if rotation in _WARM:
         return
+    DistanceCache(grid_graph(np.ones((1, 2), dtype=bool)), "rotation" if rotation else "grid4").slots([0])
     nb = np.array([[1, -1, -1, -1], [-1, -1, 0, -1]], dtype=np.int32)
     nb.setflags(write=False)  # as `Graph.neighbors` is: a type of its own to numba
     table = np.zeros((1, 2, 4 if rotation else 1), dtype=np.int32)
     _pibt_step(table, np.zeros(1, np.int64), nb, np.zeros(1, np.int64), np.zeros(1, np.int64), rotation,
                np.zeros(1, np.int64), np.zeros((1, 5)), 0, np.full(2, -1, np.int32), np.full(2, -1, np.int32),
-               np.full(1, -1, np.int64), np.empty(1, np.int32), np.empty(1, np.int64))
+               np.full(1, -1, np.int64), np.full(1, -1, np.int64), np.empty(1, np.int32), np.empty(1, np.int64))
     _WARM.add(rotation)
 
 
@@ -373,8 +386,9 @@ class PIBTPlanner:
             noise = np.broadcast_to(self.candidate_rank, (self.n_robots, 5)).copy()
         next_pos = np.empty(self.n_robots, dtype=np.int32)
         next_head = np.empty(self.n_robots, dtype=np.int64)
+        none = np.full(self.n_robots, -1, dtype=np.int64)
         _pibt_step(table, slots, self.graph.neighbors, pos, hd, self.rotation, order, noise, self._follow,
-                   self._occupied, self._reserved, np.full(self.n_robots, -1, dtype=np.int64), next_pos, next_head)
+                   self._occupied, self._reserved, none, none, next_pos, next_head)
         return next_pos, (next_head.astype(np.int8) if self.rotation else None)
 
 
