@@ -1,0 +1,274 @@
+"""The lifelong simulator: it owns the clock, the tasks and the rules; planners only propose moves.
+
+Each step t = 0 .. T - 1 (the League of Robot Runners' loop, ``BaseSystem::simulate``):
+
+1. tasks are revealed and assigned as the problem says (`qlmujoco.warehouse.problem`); each
+   robot's goal is its current task's current errand, its own node when it has none;
+2. the planner is called with the time limit (default 1 s, the League's ``planTimeLimit``). A
+   `PlanningTimeout`, or an answer later than the limit, makes every robot wait this step
+   (counted in ``timeouts``, as the League does);
+3. the step is validated (`qlmujoco.mapf.validator`, with the problem's follow rule). A step that
+   fails ends the run as a failed run (``valid`` False, its violations kept): nothing is repaired;
+4. the robots move; a robot standing on its current errand's node finishes the errand (one per
+   robot and step), and the task with its last errand.
+
+Measured: tasks finished, throughput (tasks per step), the upper bound (`qlmujoco.warehouse.bound`),
+planning time per step (median and 99th percentile, ms), timeouts, waits per task (robot-steps in
+which a robot holding a task neither moved nor turned, over tasks finished), and livelocks: a joint
+state (every robot's node and heading) that repeats with no task finished in between, counted
+once per stretch between two finishes (the joint states are hashed; the set is cleared at every
+finish; a step that timed out is not counted). ``visits`` counts robot-steps per node (the congestion heat map).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qlmujoco.mapf.graph import PlanningTimeout, distances_to
+from qlmujoco.mapf.validator import check_transition
+
+from .bound import upper_bound
+from .problem import Problem
+
+DEFAULT_STEPS = 1_000
+LEAGUE_STEPS = 5_000
+DEFAULT_TIME_LIMIT_S = 1.0
+MAX_VIOLATIONS_KEPT = 20
+
+
+@dataclass(frozen=True, eq=False)
+class LifelongResult:
+    """What one lifelong run measured (module docstring); plan times in ms, one per step."""
+
+    problem: str
+    action_model: str
+    method: str
+    robots: int
+    seed: int
+    steps: int
+    steps_run: int
+    tasks_finished: int
+    errands_finished: int
+    upper_bound: int
+    bound_rule: str
+    plan_ms: np.ndarray
+    timeouts: int
+    waits: int
+    livelocks: int
+    valid: bool
+    violations: tuple
+    visits: np.ndarray
+    ended_early: bool = False
+    finished_at: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+
+    @property
+    def throughput(self) -> float:
+        return self.tasks_finished / self.steps
+
+    @property
+    def waits_per_task(self) -> float:
+        return self.waits / self.tasks_finished if self.tasks_finished else math.nan
+
+    def record(self) -> dict:
+        """The JSON record of the study (issue 21's fields)."""
+        ms = self.plan_ms
+        return {"problem": self.problem, "action_model": self.action_model, "method": self.method,
+                "robots": self.robots, "seed": self.seed, "steps": self.steps, "steps_run": self.steps_run,
+                "tasks_finished": self.tasks_finished, "throughput": self.throughput,
+                "upper_bound": self.upper_bound, "upper_bound_throughput": self.upper_bound / self.steps,
+                "plan_ms_median": float(np.median(ms)) if ms.size else None,
+                "plan_ms_p99": float(np.percentile(ms, 99)) if ms.size else None,
+                "timeouts": self.timeouts, "waits_per_task": None if math.isnan(self.waits_per_task) else self.waits_per_task,
+                "livelocks": self.livelocks, "valid": self.valid,
+                "violations": [dict(kind=v.kind, step=v.step, robots=list(v.robots), detail=v.detail)
+                               for v in self.violations]}
+
+
+class TaskState:
+    """Tasks revealed and assigned as ``problem.assignment`` says (`qlmujoco.warehouse.problem`)."""
+
+    def __init__(self, problem: Problem, graph, n: int):
+        self.p, self.graph, self.n = problem, graph, n
+        self.tasks = problem.tasks
+        self.held = [deque() for _ in range(n)]  # roundrobin/greedy: [task id, errand index] per held task
+        self.counter = np.zeros(n, dtype=np.int64)  # roundrobin: tasks given to each robot
+        self.queue_next = 0  # greedy: front of the queue; nearest: next task to reveal
+        self.pool: dict[int, int] = {}  # nearest: revealed, unassigned task id -> its index in the file
+        self.current = [None] * n  # nearest: [task id, errand index] of each robot
+        self._dist: dict[int, np.ndarray] = {}
+        self._tail: dict[int, int] = {}
+
+    def _dist_to(self, goal: int) -> np.ndarray:
+        table = self._dist.get(goal)
+        if table is None:
+            if len(self._dist) > 4096:
+                self._dist.clear()
+            table = self._dist[goal] = distances_to(self.graph, goal)
+        return table
+
+    def _task(self, tid: int) -> tuple:
+        return self.tasks[tid % len(self.tasks)]
+
+    def refill(self, positions: np.ndarray) -> None:
+        """Reveal and assign (step 1 of the module docstring)."""
+        rule = self.p.assignment
+        if rule == "roundrobin":
+            for k in range(self.n):
+                while len(self.held[k]) < int(self.p.reveal):
+                    self.held[k].append([int(self.counter[k] * self.n + k), 0])
+                    self.counter[k] += 1
+        elif rule == "greedy":
+            for k in range(self.n):
+                while len(self.held[k]) < int(self.p.reveal) and self.queue_next < len(self.tasks):
+                    self.held[k].append([self.queue_next, 0])
+                    self.queue_next += 1
+        else:
+            size = int(self.p.reveal * self.n)
+            while len(self.pool) + sum(c is not None for c in self.current) < size:
+                self.pool[self.queue_next] = self.queue_next
+                self.queue_next += 1
+            for k in range(self.n):
+                if self.current[k] is None and self.pool:
+                    self.current[k] = [self._nearest(k, int(positions[k])), 0]
+
+    def _nearest(self, k: int, at: int) -> int:
+        """The pool task robot k at node ``at`` would finish soonest alone, ties to the lowest id
+        (distances are symmetric: one search from ``at`` gives the way to every first errand)."""
+        ids = np.array(sorted(self.pool), dtype=np.int64)
+        firsts = np.array([self._task(int(i))[0] for i in ids], dtype=np.int64)
+        tails = np.array([self._tail_cost(int(i), self._task(int(i))) for i in ids], dtype=np.int64)
+        cost = distances_to(self.graph, at)[firsts].astype(np.int64) + tails
+        best = int(ids[int(np.argmin(cost))])
+        del self.pool[best]
+        return best
+
+    def _tail_cost(self, tid: int, t: tuple) -> int:
+        key = tid % len(self.tasks)
+        if key not in self._tail:
+            self._tail[key] = sum(int(self._dist_to(b)[a]) for a, b in zip(t[:-1], t[1:]))
+        return self._tail[key]
+
+    def _front(self, k: int):
+        if self.p.assignment == "nearest":
+            return self.current[k]
+        return self.held[k][0] if self.held[k] else None
+
+    def goals(self, positions: np.ndarray) -> np.ndarray:
+        out = positions.astype(np.int32).copy()
+        for k in range(self.n):
+            f = self._front(k)
+            if f is not None:
+                out[k] = self._task(f[0])[f[1]]
+        return out
+
+    def busy(self) -> np.ndarray:
+        return np.array([self._front(k) is not None for k in range(self.n)], dtype=bool)
+
+    def arrive(self, positions: np.ndarray) -> tuple[int, int]:
+        """Finish the errands whose node a robot stands on; returns (errands, tasks) finished."""
+        errands = tasks = 0
+        for k in range(self.n):
+            f = self._front(k)
+            if f is None:
+                continue
+            t = self._task(f[0])
+            if int(positions[k]) == t[f[1]]:
+                errands += 1
+                f[1] += 1
+                if f[1] == len(t):
+                    tasks += 1
+                    if self.p.assignment == "nearest":
+                        self.current[k] = None
+                    else:
+                        self.held[k].popleft()
+        return errands, tasks
+
+    def exhausted(self) -> bool:
+        """Greedy only: the queue is empty and no robot holds a task (the League stops there)."""
+        return self.p.assignment == "greedy" and self.queue_next >= len(self.tasks) and not self.busy().any()
+
+
+def _state_key(pos: np.ndarray, head) -> int:
+    return hash(pos.tobytes() + (b"" if head is None else head.tobytes()))
+
+
+def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: int = DEFAULT_STEPS, seed: int = 0,
+                 time_limit_s: float = DEFAULT_TIME_LIMIT_S, action_model: str | None = None,
+                 bound: bool = True, clock=time.perf_counter) -> LifelongResult:
+    """One lifelong run of ``planner`` (the MAPF helpers' convention: ``reset``, ``step``, ``name``).
+
+    Args:
+        problem: the problem; ``robots`` of its starts (default its team size) drive.
+        planner: a lifelong planner object.
+        steps: T, the steps simulated (the League: 5,000).
+        seed: passed to ``planner.reset``; the simulator itself draws nothing.
+        time_limit_s: the planner's limit per step.
+        action_model: "grid4" or "rotation" (default the problem's).
+        bound: compute the upper bound (`qlmujoco.warehouse.bound`).
+        clock: the time source of the limit (seconds).
+    """
+    n = problem.team_size if robots is None else robots
+    model = action_model or problem.action_model
+    graph = problem.graph()
+    pos = problem.robots(n).astype(np.int32)
+    head = np.zeros(n, dtype=np.int8) if model == "rotation" else None
+    tasks = TaskState(problem, graph, n)
+    planner.reset(graph, model, n, seed)
+    plan_ms, violations, finished_at = [], (), []
+    visits = np.zeros(graph.n_nodes, dtype=np.int64)
+    timeouts = waits = livelocks = errands = done = 0
+    seen = {_state_key(pos, head)}
+    valid, in_livelock, steps_run, ended_early = True, False, 0, False
+    for t in range(steps):
+        tasks.refill(pos)
+        if tasks.exhausted():
+            ended_early = True
+            break
+        goals = tasks.goals(pos)
+        start = clock()
+        try:
+            nxt, nhead = planner.step(pos.copy(), None if head is None else head.copy(), goals, time_limit_s)
+            late = clock() - start > time_limit_s
+        except PlanningTimeout:
+            late = True
+        plan_ms.append(1e3 * (clock() - start))
+        if late:
+            timeouts += 1
+            nxt, nhead = pos.copy(), None if head is None else head.copy()
+        nxt = np.asarray(nxt, dtype=np.int32)
+        nhead = None if head is None else np.asarray(nhead, dtype=np.int8)
+        found = check_transition(graph, model, pos, head, nxt, nhead, step=t, follow=problem.follow)
+        if found:
+            valid, violations = False, tuple(found[:MAX_VIOLATIONS_KEPT])
+            break
+        busy = tasks.busy()
+        still = (nxt == pos) if head is None else (nxt == pos) & (nhead == head)
+        waits += int((still & busy).sum())
+        pos, head = nxt, nhead
+        np.add.at(visits, pos, 1)
+        e, k = tasks.arrive(pos)
+        errands += e
+        done += k
+        finished_at += [t] * k
+        steps_run = t + 1
+        if k:
+            seen.clear()
+            in_livelock = False
+        key = _state_key(pos, head)
+        if key in seen and not late:  # a timed-out step repeats the state by the rule, not by the planner
+            if not in_livelock:
+                livelocks += 1
+                in_livelock = True
+        else:
+            seen.add(key)
+    ub, rule = upper_bound(problem, graph, problem.robots(n), steps, model) if bound else (-1, "not computed")
+    return LifelongResult(problem=problem.name, action_model=model, method=getattr(planner, "name", "?"), robots=n,
+                          seed=seed, steps=steps, steps_run=steps_run, tasks_finished=done, errands_finished=errands,
+                          upper_bound=ub, bound_rule=rule, plan_ms=np.array(plan_ms), timeouts=timeouts, waits=waits,
+                          livelocks=livelocks, valid=valid, violations=violations, visits=visits,
+                          ended_early=ended_early, finished_at=np.array(finished_at, dtype=np.int32))
