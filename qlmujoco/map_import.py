@@ -24,7 +24,10 @@ mode's graded pixels all block (unknown space is an obstacle: nothing says the r
 MovingAI (Sturtevant, "Benchmarks for Grid-Based Pathfinding", IEEE TCIAIG 4(2), 2012; the format of
 the MAPF benchmark's warehouse maps): ``type NAME``, ``height H``, ``width W``, ``map``, then H rows
 of W characters. ``.`` and ``G`` (ground) and ``S`` (swamp, passable from ground) are free; ``@``
-and ``O`` (out of bounds), ``T`` (trees) and ``W`` (water, not passable from ground) block. A tile
+and ``O`` (out of bounds), ``T`` (trees) and ``W`` (water, not passable from ground) block. The League
+of Robot Runners' warehouse maps add ``E`` (an endpoint: a free cell where tasks start or end; their
+``S`` marks storage faces, free as MovingAI's swamp is), so ``E`` is free too
+(`qlmujoco.warehouse.league` reads their problems with the start kit's own rule). A tile
 is ``tile_size`` metres (default: the cell size, one tile per cell).
 
 Conversion to cells (`grid_from_pixels`), image row 0 (the top) becoming grid row 0:
@@ -62,7 +65,7 @@ from the chassis mesh)."""
 ROS_SUFFIXES = (".yaml", ".yml")
 MOVINGAI_SUFFIX = ".map"
 ROS_MODES = ("trinary", "scale", "raw")
-MOVINGAI_FREE = ".GS"
+MOVINGAI_FREE = ".GSE"
 MOVINGAI_BLOCKED = "@OTW"
 
 
@@ -247,8 +250,8 @@ def read_movingai(path: str | FilePath) -> np.ndarray:
             if ch in MOVINGAI_BLOCKED:
                 blocked[r, c] = True
             elif ch not in MOVINGAI_FREE:
-                raise MapError(f"{path}:{lineno}:{c + 1}: unknown character {ch!r} (MovingAI: '.', 'G', 'S' free; "
-                               "'@', 'O', 'T', 'W' blocked)")
+                raise MapError(f"{path}:{lineno}:{c + 1}: unknown character {ch!r} (MovingAI: '.', 'G', 'S' free, "
+                               "and the League's 'E'; '@', 'O', 'T', 'W' blocked)")
     return blocked
 
 

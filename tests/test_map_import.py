@@ -166,6 +166,19 @@ def test_movingai_characters_follow_the_benchmark(tmp_path):
     assert (coarse.obstacles == grid("###\n.##")).all()  # 2 x 2 tiles a cell; the last column reaches past the map
 
 
+def test_league_warehouse_map_reads(tmp_path):
+    """The League's warehouse_small: 'E' endpoints and 'S' storage faces free, '@' blocked, as the
+    start kit's Grid.cpp reads it (its free cells counted by hand from the text)."""
+    from qlmujoco.grid import MAPS_DIR
+
+    path = MAPS_DIR / "league" / "warehouse.domain" / "maps" / "warehouse_small.map"
+    rows = path.read_text().splitlines()[4:]
+    blocked = read_movingai(path)
+    assert blocked.shape == (33, 57)
+    assert (~blocked).sum() == sum(ch in ".ES" for row in rows for ch in row) == 1277
+    assert not blocked[1, 5] and rows[1][5] == "E" and not blocked[7, 8] and rows[7][8] == "S"
+
+
 @pytest.mark.parametrize("text, fragment", [
     ("typ octile\nheight 4\n", r"w\.map:1: expected 'type NAME'"),
     ("type octile\nheight four\nwidth 5\nmap\n", r"w\.map:2: height must be a whole number"),
