@@ -61,7 +61,7 @@ def test_a_bad_map_or_layout_is_one_line_and_exit_2_before_any_output(tmp_path, 
     assert not (tmp_path / "out").exists()  # refused before the output folder was made
 
 
-STUDIES_WITH_A_RUN_STORE = ["energy_study", "speed_study", "scaling_study", "library_multiagent"]
+STUDIES_WITH_A_RUN_STORE = ["energy_study", "speed_study", "scaling_study", "library_multiagent", "warehouse_study"]
 
 
 @pytest.mark.parametrize("name", STUDIES_WITH_A_RUN_STORE)

@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, dict, str]] = {
     "energy_study": ("energy_study", {}, "chapter 4: every planner's battery energy, fits, robustness, sweep"),
     "speed_study": ("speed_study", {}, "chapter 4.4: cruise speed and controller against energy and tracking error"),
     "scaling_study": ("scaling_study", {}, "section 2.2.4: how far tabular QL scales with map size and targets"),
+    "warehouse_study": ("warehouse_study", {}, "lifelong warehouse fleets: throughput against robots and its upper bound"),
     "convert_map": ("convert_map", {}, "a ROS map_server (.yaml) or MovingAI (.map) map in the package's format"),
     "library_multiagent": ("library_multiagent", {}, "chapter 3: many robots in the two-floor library, Tables 6-8"),
     "render_video": ("render_video", {}, "headless MP4 of one run"),
