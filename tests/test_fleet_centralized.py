@@ -1,4 +1,5 @@
-"""Centralized planners: space-time A*, prioritized planning, CBS against a brute-force optimum."""
+"""Centralized planners (`qlmujoco.mapf`): space-time A*, prioritized planning, CBS against a brute-force
+optimum; the library's lower bound and the centralized fleet loop (`qlmujoco.fleet`)."""
 
 from __future__ import annotations
 
@@ -8,16 +9,12 @@ import itertools
 import numpy as np
 import pytest
 
-from qlmujoco.fleet.centralized import (
-    ReservationTable,
-    cbs,
-    check_adjacency,
-    distances_to,
-    first_conflict,
-    prioritized_plan,
-    space_time_astar,
-    sum_of_costs,
-)
+from qlmujoco.mapf.adjacency import check_adjacency, distances_to
+from qlmujoco.mapf.cbs import cbs
+from qlmujoco.mapf.conflicts import first_conflict, sum_of_costs
+from qlmujoco.mapf.prioritized import prioritized_plan
+from qlmujoco.mapf.reservation import ReservationTable
+from qlmujoco.mapf.space_time_astar import space_time_astar
 
 
 def grid_graph(rows: int, cols: int, blocked=()) -> tuple[tuple[tuple[int, ...], ...], dict]:
@@ -304,12 +301,8 @@ def test_a_vanishing_robot_frees_its_goal():
 # --- whole task streams in the library ----------------------------------------------------------
 
 from qlmujoco.fleet import load_library  # noqa: E402
-from qlmujoco.fleet.centralized import (  # noqa: E402
-    lower_bound,
-    min_cost_assignment,
-    run_centralized,
-    run_centralized_detailed,
-)
+from qlmujoco.fleet.bound import lower_bound, min_cost_assignment  # noqa: E402
+from qlmujoco.fleet.centralized import run_centralized, run_centralized_detailed  # noqa: E402
 from qlmujoco.fleet.tasks import DONE, Books, Task, evaluation_tasks  # noqa: E402
 
 

@@ -29,7 +29,8 @@ from qlmujoco.fleet.rules import Rewards, n_states
 from qlmujoco.fleet.tasks import Books, Task, evaluation_tasks
 from qlmujoco.fleet.executor import run_policy, run_from_positions
 from qlmujoco.fleet.train import TrainConfig, train_curriculum, train_plain
-from qlmujoco.fleet.centralized import METHODS, lower_bound, run_centralized
+from qlmujoco.fleet.bound import lower_bound
+from qlmujoco.fleet.centralized import METHODS, run_centralized
 from qlmujoco.fleet.env import LibraryFleetEnv
 
 def run(text):

@@ -13,7 +13,9 @@ import pytest
 
 from qlmujoco.fleet.executor import FleetRun
 from qlmujoco.fleet.tasks import CARRY, DONE
-from qlmujoco.studies import library_multiagent as lm
+from qlmujoco.studies import library_multiagent_jobs as lmj
+from qlmujoco.studies import library_multiagent_methods as lmm
+from qlmujoco.studies import library_multiagent_records as lmr
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = (Path(__file__).parent / "data" / "fleet_small.txt").read_text(encoding="utf-8")
@@ -33,15 +35,15 @@ def test_steps_over_all_runs_count_an_unfinished_robot_at_the_cap():
     runs = [hand_run([100, 120], [True, True], True),
             hand_run([80, 500], [True, False], False),  # step cap: robot 1 never finished
             hand_run([40, 37], [True, False], False)]  # a collision at step 37: robot 1 counted at the cap too
-    rec = lm._runs_record(runs, 500)
+    rec = lmj._runs_record(runs, 500)
     assert rec["steps_per_robot_all"] == [110.0, 290.0, 270.0]
     assert rec["total_steps_all"] == [220.0, 580.0, 540.0]
     assert rec["steps_per_robot"] == [110.0, 290.0, 38.5]  # as counted: the failed runs' own steps
-    out = lm.fleet_record("ql_cl_tl", 2, 0, {k: v * 4 for k, v in rec.items()})  # 12 runs, 4 successful
+    out = lmr.fleet_record("ql_cl_tl", 2, 0, {k: v * 4 for k, v in rec.items()})  # 12 runs, 4 successful
     assert out["success_rate"] == pytest.approx(4 / 12) and out["successful_runs"] == 4
     assert out["steps_per_robot_all_runs"] == pytest.approx((110 + 290 + 270) / 3)
     assert math.isnan(out["steps_per_robot"])  # fewer than MIN_SUCCESSFUL_RUNS succeeded: no mean of them
-    many = lm.fleet_record("ql_cl_tl", 2, 0, {k: v * 10 for k, v in rec.items()})
+    many = lmr.fleet_record("ql_cl_tl", 2, 0, {k: v * 10 for k, v in rec.items()})
     assert many["steps_per_robot"] == pytest.approx(110) and many["total_steps"] == pytest.approx(220)
     assert many["failures"] == {"step cap": 20}
 
@@ -50,7 +52,7 @@ def test_one_successful_run_of_a_hundred_gives_no_mean():
     runs = {"success": [True] + [False] * 99, "steps_per_robot": [200.0] * 100, "steps_per_robot_all": [500.0] * 100,
             "total_steps": [200.0] * 100, "total_steps_all": [500.0] * 100, "makespan": [1.0] * 100,
             "failure": [""] + ["step cap"] * 99}
-    rec = lm.fleet_record("ql_plain_13950", 1, 0, runs)
+    rec = lmr.fleet_record("ql_plain_13950", 1, 0, runs)
     assert math.isnan(rec["steps_per_robot"]) and rec["steps_per_robot_all_runs"] == 500.0
 
 
@@ -67,21 +69,21 @@ def synthetic(sizes, seed=0):
 def test_efficiency_normalisation_does_not_depend_on_the_sizes_run():
     full, more, few = synthetic(range(1, 10)), synthetic(list(range(1, 10)) + [12, 16]), synthetic([1, 2, 3])
     for recs in (full, more, few):
-        lm.add_efficiency(recs)
+        lmr.add_efficiency(recs)
     by = lambda recs: {r["robots"]: r["efficiency_normalized"] for r in recs}  # noqa: E731
     assert by(full) == {n: by(more)[n] for n in range(1, 10)}  # 12 and 16 robots do not move the scale
     assert max(by(full).values()) == pytest.approx(1.0)
     assert all(math.isnan(v) for v in by(few).values())  # not 1.00 at 3 robots: no number without 1..9
     gap = synthetic(range(1, 10))
     gap[6]["steps_per_robot"] = gap[6]["total_steps"] = float("nan")  # 7 robots: too few successful runs
-    lm.add_efficiency(gap)
+    lmr.add_efficiency(gap)
     assert all(math.isnan(r["efficiency_normalized"]) for r in gap)  # no maximum over the other eight
     # eq. 3.7 by hand for one row: S R / N with R = steps alone / steps with i robots
     r2 = next(r for r in full if r["robots"] == 2)
     assert r2["efficiency"] == pytest.approx(0.98 * (240.0 / (240 / 2 ** 0.8)) / r2["total_steps"])
     # Table 8 through eq. 3.7, by hand: 9 robots: 0.94 * (236.08 / 48.72) / 438.48, over the maximum (8 robots)
-    pub = lm.published_efficiency()
-    e = {n: s / 100 * (236.08 / spr) / tot for n, (spr, tot, s) in lm.TABLE_8.items()}
+    pub = lmr.published_efficiency()
+    e = {n: s / 100 * (236.08 / spr) / tot for n, (spr, tot, s) in lmm.TABLE_8.items()}
     assert max(pub, key=pub.get) == 8 and pub[9] == pytest.approx(e[9] / e[8]) and round(pub[5], 2) == 0.99
 
 
@@ -89,7 +91,7 @@ def test_aggregate_over_seeds():
     recs = [{"method": "ql_cl_tl", "robots": 2, "seed": s, "success_rate": v, "steps_per_robot": 100.0 + s,
              "steps_per_robot_all_runs": 120.0 + s, "total_steps": 200.0, "total_steps_all_runs": 240.0,
              "efficiency_normalized": float("nan"), "runs": 100} for s, v in ((0, 0.9), (1, 1.0), (2, 0.95))]
-    (agg,) = lm.aggregate(recs, [0, 1, 2])
+    (agg,) = lmr.aggregate(recs, [0, 1, 2])
     assert agg["seeds"] == [0, 1, 2] and agg["runs"] == 300 and "seed" not in agg
     assert agg["success_rate_mean"] == pytest.approx(0.95)
     assert agg["success_rate_min"] == 0.9 and agg["success_rate_max"] == 1.0
@@ -118,8 +120,8 @@ def test_seeds_give_per_seed_and_aggregate_records(tiny_run):
     agg = [r for r in records if "seeds" in r]
     methods = {r["method"] for r in per}
     assert {"ql_cl_tl", "ql_plain_13950", "ql_plain_27900", "prioritized", "cbs", "lower_bound"} <= methods
-    assert {(r["method"], r["robots"], r["seed"]) for r in per if r["method"] in lm.METHODS} == {
-        (m, n, s) for m in lm.METHODS for n in (1, 2) for s in (0, 1)}
+    assert {(r["method"], r["robots"], r["seed"]) for r in per if r["method"] in lmm.METHODS} == {
+        (m, n, s) for m in lmm.METHODS for n in (1, 2) for s in (0, 1)}
     for a in agg:
         mine = [r for r in per if r["method"] == a["method"] and r["robots"] == a["robots"]]
         rates = [r["success_rate"] for r in mine]

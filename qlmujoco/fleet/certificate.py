@@ -346,27 +346,35 @@ def encounter_check(library: Library, q: np.ndarray, rows: np.ndarray | None = N
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m qlmujoco.fleet.certificate TABLE.npz ...``: the certificate of saved tables."""
+    """``python -m qlmujoco.fleet.certificate TABLE.npz ...``: the arrival check of saved tables.
+
+    Every table is read before any check runs: a file that is not a saved table of this library
+    (`table.load_fleet_q`) stops the command with one line naming it and what is wrong, exit 2."""
     import argparse
 
+    from ..cli import refuse
     from .layout import load_library
-    from .train import load_fleet_q
+    from .table import load_fleet_q
 
     parser = argparse.ArgumentParser(prog="python -m qlmujoco.fleet.certificate",
-                                     description="Count the states and encounters a saved fleet table never finishes.")
+                                     description="The arrival check of saved fleet tables: count the single-robot "
+                                                 "states and two-robot encounters whose greedy policy never arrives.")
     parser.add_argument("tables", nargs="+", help="tables saved by the study (tables/seed_NN.npz)")
     parser.add_argument("--library", default="library_2floor", help="library file or shipped name")
     args = parser.parse_args(argv)
-    library = load_library(args.library)
-    rows = encounters(library)
-    print(f"{'table':40s} {'to bay':>7} {'carry':>7} {'return':>7} {'of':>7} {'encounters':>10} {'of':>10}")
+    try:
+        library = load_library(args.library)
+    except ValueError as exc:  # MapError: missing, a folder, unreadable, malformed, over the memory budget
+        refuse(f"--library: {exc}")
+    tables = []
     for path in args.tables:
         try:
-            q, _ = load_fleet_q(path, library)
+            tables.append((path, load_fleet_q(path, library)[0]))
         except ValueError as exc:
-            from ..cli import refuse
-
             refuse(str(exc))
+    rows = encounters(library)
+    print(f"{'table':40s} {'to bay':>7} {'carry':>7} {'return':>7} {'of':>7} {'encounters':>10} {'of':>10}")
+    for path, q in tables:
         single = single_robot_check(library, q).not_arriving()
         pairs = encounter_check(library, q, rows).not_arriving()
         print(f"{path:40s} {single['to_bay']:7d} {single['carry']:7d} {single['return']:7d}"

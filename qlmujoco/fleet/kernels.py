@@ -14,10 +14,8 @@ import numba
 import numpy as np
 
 from ..qlearning import _next_random
-from .layout import N_ACTIONS, WAIT
-from .tasks import BAY_NODE, CARRY, DONE, HANDOVER_NODE, RETURN, TO_BAY
+from .codes import BAY_NODE, CARRY, DONE, HANDOVER_NODE, N_ACTIONS, N_BITS, RETURN, TO_BAY, WAIT  # noqa: F401
 
-N_BITS = 16
 NO_EVENT, PICKUP, DELIVERY, FINISH, HANDOVER = 0, 1, 2, 3, 4
 OK, COLLISION, STEP_CAP = 0, 1, 2
 R_STEP, R_WAIT, R_COLLISION, R_PICKUP, R_DELIVERY, R_FINISH, R_DISTANCE = range(7)

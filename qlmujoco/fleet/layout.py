@@ -56,12 +56,9 @@ import numpy as np
 
 from ..grid import MAPS_DIR, MapError, header_cell_size, header_name, split_header
 from ..mdp import DEFAULT_MEMORY_BUDGET_BYTES, check_memory_budget
+from .codes import (ACTION_DCOL, ACTION_DROW, ACTION_NAMES, DOWN, LEFT, N_ACTIONS, N_BITS,  # noqa: F401 (exported)
+                    N_TASK_STAGES, RIGHT, UP, WAIT)
 
-UP, DOWN, LEFT, RIGHT, WAIT = 0, 1, 2, 3, 4
-N_ACTIONS = 5
-ACTION_NAMES = ("up", "down", "left", "right", "wait")
-ACTION_DROW = (-1, 1, 0, 0, 0)
-ACTION_DCOL = (0, 0, -1, 1, 0)
 DELIVERY_LETTERS = string.ascii_lowercase
 FLEET_MAPS_DIR = MAPS_DIR / "fleet"
 """Shipped library maps (a folder of their own: the single-floor tools read every ``maps/*.txt``)."""
@@ -341,9 +338,6 @@ estimated, 609 to 753 MB for 763 MB."""
 
 def _size_counts(library: "Library") -> tuple[int, int]:
     """(navigable cells, dense states of `rules.n_states`), from the shelves alone."""
-    from .kernels import N_BITS  # the state's layout; kernels and tasks import this module
-    from .tasks import N_TASK_STAGES
-
     n_nodes = int(library.shelves.size - np.count_nonzero(library.shelves))
     return n_nodes, n_nodes * len(library.bays) * len(library.delivery) * N_TASK_STAGES * N_BITS
 

@@ -88,9 +88,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .kernels import N_BITS, R_COLLISION, R_DELIVERY, R_DISTANCE, R_FINISH, R_PICKUP, R_STEP, R_WAIT
+from .codes import N_BITS, N_TASK_STAGES
+from .kernels import R_COLLISION, R_DELIVERY, R_DISTANCE, R_FINISH, R_PICKUP, R_STEP, R_WAIT
 from .layout import Library
-from .tasks import N_TASK_STAGES
 
 MAX_TRAIN_STEPS = 200
 MAX_FLEET_STEPS = 500

@@ -30,17 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .codes import BAY_NODE, CARRY, DONE, HANDOVER_NODE, N_TASK_STAGES, RETURN, STAGE_NAMES, TO_BAY  # noqa: F401
 from .layout import Library
-
-TO_BAY, CARRY, RETURN, DONE = 0, 1, 2, 3
-N_TASK_STAGES = 3
-"""Stages that appear in the state (eq. 3.1's ``a``): TO_BAY, CARRY, RETURN. DONE robots have left."""
-STAGE_NAMES = ("to_bay", "carry", "return", "done")
 
 QUEUE_RULE = __doc__[__doc__.index("The queue rule") :]
 HANDOVER_RULES = ("ours", "authors")
-BAY_NODE, HANDOVER_NODE = 1, 2
-"""Bits of `node_kinds`: a service bay; a node where a robot that has delivered takes its next book."""
 
 
 def node_kinds(library: Library, handover: str = "ours") -> np.ndarray:

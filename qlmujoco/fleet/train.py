@@ -67,15 +67,11 @@ bit-identical table.
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path as FilePath
 
 import numpy as np
 
-from ..files import atomic_output
 from . import certificate, checks, kernels
 from .executor import _arrays
 from .layout import N_ACTIONS, Library
@@ -569,36 +565,3 @@ def warm_up(library: Library) -> float:
     certificate.encounter_episodes(tr.q, *tr.arrays, tr.weights, rows, 2, 0.2, 0.2, 0.2, 0.9, kernels.LEARN_NEIGHBOURS,
                                    tr.rng, tr.visited, np.zeros(1))
     return time.perf_counter() - t0
-
-
-# ----------------------------------------------------------------------------------------------
-# Saving and loading
-
-
-def save_fleet_table(result: TrainedFleet, path: str | os.PathLike) -> FilePath:
-    """Write the table and its provenance to ``path`` (``.npz``), atomically."""
-    meta = {"method": result.method, "seed": result.seed, "library_hash": result.library_hash,
-            "config": {"alpha": result.config.alpha, "gamma": result.config.gamma,
-                       "rewards": result.config.rewards.to_dict(), "episode_scale": result.config.episode_scale},
-            "levels": [r.summary() for r in result.levels], "transfers": [list(t) for t in result.transfers]}
-    path = FilePath(path)
-    with atomic_output(path) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, q=result.q, metadata=np.array(json.dumps(meta)))
-    return path
-
-
-def load_fleet_q(path: str | os.PathLike, library: Library) -> tuple[np.ndarray, dict]:
-    """The table saved by `save_fleet_table` and its metadata; ValueError naming the file when it
-    is unreadable, for another library, of the wrong shape or not finite."""
-    path = FilePath(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            q = np.array(data["q"], dtype=np.float64)
-            meta = json.loads(str(data["metadata"]))
-    except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a fleet Q-table file ({exc})") from None
-    if meta.get("library_hash") != library.content_hash:
-        raise ValueError(f"{path}: trained on another library (hash {str(meta.get('library_hash'))[:12]})")
-    if q.shape != (n_states(library), N_ACTIONS) or not np.isfinite(q).all():
-        raise ValueError(f"{path}: table of shape {q.shape} or with non-finite values")
-    return q, meta

@@ -1,0 +1,146 @@
+"""The fleet study's printed tables: Table 8 per seed, the seeds' spread, the runs every method
+finished, Tables 6 and 7, plain Q-learning's curve and the arrival check's counts
+(`library_multiagent`)."""
+
+from __future__ import annotations
+
+import math
+
+from .library_multiagent_methods import METHODS, PLAIN_CURVE, STAGE4_HOURS, TABLE_6, TABLE_8, TABLE_8_QL
+from .library_multiagent_records import published_efficiency
+
+
+def _f(v, digits=2, width=8) -> str:
+    return f"{'-':>{width}}" if v is None or not math.isfinite(v) else f"{v:{width}.{digits}f}"
+
+
+def _pct(v, width=7) -> str:
+    return f"{'-':>{width}}" if v is None or not math.isfinite(v) else f"{100 * v:{width - 1}.0f}%"
+
+
+def table_8(records: list[dict], seed: int) -> str:
+    """Table 8 of one seed: every method, published values beside ours."""
+    pub_e = published_efficiency()
+    lines = [f"{'robots':>6} {'method':16s} {'success':>7} {'steps/robot':>11} {'all runs':>8} {'total':>8} {'E norm':>6}"
+             f"   {'published: success':>18} {'steps':>7} {'total':>7} {'E norm':>6}"]
+    rows = sorted((r for r in records if r.get("seed") == seed and r["method"] in METHODS),
+                  key=lambda r: (r["robots"], METHODS.index(r["method"])))
+    for r in rows:
+        pub = TABLE_8.get(r["robots"]) if r["method"] == "ql_cl_tl" else (
+            TABLE_8_QL.get(r["method"]) if r["robots"] == 1 else None)
+        right = f"   {pub[2]:17.0f}% {pub[0]:7.2f} {pub[1]:7.2f}" if pub else ""
+        if pub and r["method"] == "ql_cl_tl":
+            right += f" {pub_e[r['robots']]:6.2f}"
+        lines.append(f"{r['robots']:6d} {r['method']:16s} {_pct(r['success_rate'])} {_f(r['steps_per_robot'], 2, 11)}"
+                     f" {_f(r['steps_per_robot_all_runs'], 2, 8)} {_f(r['total_steps'], 2, 8)}"
+                     f" {_f(r['efficiency_normalized'], 2, 6)}{right}")
+    return "\n".join(lines)
+
+
+def table_seeds(records: list[dict], method: str = "ql_cl_tl") -> str:
+    """Mean, min and max over the seeds of success and steps per robot (``method``)."""
+    rows = [r for r in records if "seeds" in r and r["method"] == method]
+    lines = [f"{'robots':>6} {'success mean':>12} {'min':>5} {'max':>5} {'published':>9} | {'steps/robot mean':>16}"
+             f" {'min':>7} {'max':>7} | {'all runs mean':>13} {'min':>7} {'max':>7}"]
+    for r in rows:
+        pub = TABLE_8.get(r["robots"])
+        lines.append(f"{r['robots']:6d} {_pct(r['success_rate_mean'], 12)} {_pct(r['success_rate_min'], 5)}"
+                     f" {_pct(r['success_rate_max'], 5)} {(f'{pub[2]:8.0f}%' if pub else '        -')} |"
+                     f" {_f(r['steps_per_robot_mean'], 2, 16)} {_f(r['steps_per_robot_min'], 2, 7)}"
+                     f" {_f(r['steps_per_robot_max'], 2, 7)} | {_f(r['steps_per_robot_all_runs_mean'], 2, 13)}"
+                     f" {_f(r['steps_per_robot_all_runs_min'], 2, 7)} {_f(r['steps_per_robot_all_runs_max'], 2, 7)}")
+    return "\n".join(lines)
+
+
+def table_common(records: list[dict], seed: int) -> str:
+    """Total steps on the runs that ours and both planners all finished: the fair comparison of
+    motion (averages over each method's own successes favour the method that fails the hard runs)."""
+    by = {(r["method"], r["robots"]): r for r in records if r.get("seed") == seed}
+    sizes = sorted({n for _, n in by})
+    cols = [m for m in ("ql_cl_tl", "prioritized", "cbs", "lower_bound") if (m, sizes[0]) in by]
+    if not all("common_runs" in by[(m, sizes[0])] for m in cols):
+        return "(needs ours and the centralized planners)"
+    lines = [f"{'robots':>6} {'runs':>5} " + " ".join(f"{m:>12}" for m in cols) + f" {'ours / cbs':>10}"]
+    for n in sizes:
+        vals = [by[(m, n)]["total_steps_common"] for m in cols]
+        ratio = (by[("ql_cl_tl", n)]["total_steps_common"] / by[("cbs", n)]["total_steps_common"]
+                 if ("cbs", n) in by else float("nan"))
+        lines.append(f"{n:6d} {by[(cols[0], n)]['common_runs']:5d} " + " ".join(_f(v, 2, 12) for v in vals)
+                     + f" {_f(ratio, 3, 10)}")
+    return "\n".join(lines)
+
+
+def table_6(training: dict, records: list[dict], seed: int) -> str:
+    tr = training[seed]
+    one = {r["method"]: r["success_rate"] for r in records if r["robots"] == 1 and r.get("seed") == seed}
+    lines = [f"{'method':16s} {'episodes':>9} {'ours (s)':>9} {'published (h)':>13} {'speed-up':>9}"
+             f" {'success 1 robot':>15} {'published':>9}"]
+    ours = tr["ql_cl_tl"]
+    times = {"ql_cl_tl": ours["stages_1_3_seconds"], **{m: v["total_seconds"] for m, v in tr.items() if m != "ql_cl_tl"}}
+    episodes_of = {"ql_cl_tl": sum(lv["episodes"] for lv in ours["levels"] if lv["stage"] in (1, 2, 3)),
+                   **{m: v["episodes"] for m, v in tr.items() if m != "ql_cl_tl"}}
+    for m, (_, hours, success) in TABLE_6.items():
+        if m not in times:
+            continue
+        lines.append(f"{m:16s} {episodes_of[m]:9,d} {times[m]:9.2f} {hours:13.2f}"
+                     f" {hours * 3600 / max(times[m], 1e-9):9.0f}x {_pct(one.get(m, float('nan')), 15)} {success:8.1f}%")
+    s4_eps = sum(lv["episodes"] for lv in ours["levels"] if lv["stage"] == 4)
+    lines.append(f"{'ours stage 4':16s} {s4_eps:9,d} {ours['stage_4_seconds']:9.2f} {STAGE4_HOURS:13.2f}"
+                 f" {STAGE4_HOURS * 3600 / max(ours['stage_4_seconds'], 1e-9):9.0f}x   (Table 5: 10,000 episodes)")
+    if ours.get("not_arriving"):
+        eps = sum(r["episodes"] for r in ours["repairs"])
+        lines.append(f"{'ours certificate':16s} {eps:9,d} {ours['certificate_seconds']:9.2f} {'-':>13}"
+                     f" {'':9s}   (checks {ours['check_seconds']:.1f} s; beyond Tables 4 and 5)")
+    return "\n".join(lines)
+
+
+def table_plain_curve(training: dict, records: list[dict]) -> str:
+    """Plain Q-learning: one-robot success against the episode budget, per seed."""
+    lines = [f"{'episodes':>9} " + " ".join(f"{'seed ' + str(s):>14}" for s in sorted(training)) + "   published"]
+    first = min(training)
+    for b in PLAIN_CURVE:
+        m = f"ql_plain_{b}"
+        b = training[first].get(m, {}).get("episodes", b)  # the budget as run (--episode-scale)
+        cells = []
+        for s in sorted(training):
+            rec = next((r for r in records if r.get("seed") == s and r["method"] == m and r["robots"] == 1), None)
+            secs = training[s].get(m, {}).get("total_seconds", float("nan"))
+            cells.append(f"{_pct(rec['success_rate'] if rec else float('nan'), 5)} ({secs:5.1f} s)")
+        pub = {13_950: "85 % (12.38 h)", 27_900: "93 % (23.98 h)"}.get(b, "")
+        lines.append(f"{b:9,d} " + " ".join(f"{c:>14}" for c in cells) + f"   {pub}")
+    return "\n".join(lines)
+
+
+def table_7(training: dict, seed: int, n_states_: int) -> str:
+    v = training[seed]["ql_cl_tl"]["phase_states_visited"]
+    rows = [("Delivery (stage 1)", "stage 1 recognition", "stage 1 augmentation"),
+            ("Pick-up (stage 2)", "stage 2 recognition", "stage 2 augmentation"),
+            ("Return (stage 3)", None, "stage 3 augmentation"),
+            ("Multi-agent (stage 4)", None, "stage 4 fleet")]
+    out = [f"{'':24s} {'Recognition':>11} {'Augmentation':>12}"]
+    for name, rec, aug in rows:
+        out.append(f"{name:24s} {v.get(rec, '-') if rec else '-':>11} {v.get(aug, '-'):>12}")
+    out.append(f"state space: {n_states_:,} (published: Delivery 530 / Pick-up 1,590 in the text's"
+               " reading, Table 7 swaps the rows; 212 / 106 / 106 Recognition; 7,950 and 381,600 in all)")
+    return "\n".join(out)
+
+
+def table_certificate(training: dict) -> str:
+    """The certificate's counts per seed: single-robot states and two-robot encounters that never
+    arrive, after each stage's training (before its repair) and at the end."""
+    lines = [f"{'seed':>4} {'after stage':>11}  {'single robot: to bay / carry / return (before repair -> after)':62s}"
+             f" {'encounters (before -> after)':>28}"]
+    for s in sorted(training):
+        tr = training[s]["ql_cl_tl"]
+        for stage, v in (tr.get("not_arriving") or {}).items():
+            b, a = v["before_repair"], v["after_repair"]
+            single = (f"{b['to_bay']:5d} / {b['carry']:5d} / {b['return']:5d} -> "
+                      f"{a['to_bay']:3d} / {a['carry']:3d} / {a['return']:3d}")
+            pairs = f"{b['encounters']:>9} -> {a['encounters']:<9}" if b["encounters"] is not None else "-"
+            lines.append(f"{s:4d} {stage:>11}  {single:62s} {pairs:>28}   ({v['repair_episodes']:,} episodes,"
+                         f" {v['seconds']:.1f} s)")
+        if tr.get("not_arriving"):
+            f = tr["not_arriving_final"]
+            lines.append(f"{s:4d} {'final':>11}  {f['total']} of {tr['single_robot_states']:,} single-robot states and"
+                         f" {f['encounters']} of {tr['encounters']:,} encounters never arrive")
+    return "\n".join(lines) if len(lines) > 1 else "(no certificate: --no-certify)"
