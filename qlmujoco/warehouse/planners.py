@@ -8,10 +8,11 @@ there from `qlmujoco.fleet.centralized`) are one-shot solvers, wrapped here as r
 
 * `PrioritizedPlanner`: every step, plan every robot from where it stands to its goal in index
   order (Silver 2005: each against the paths of those before it, robots resting at their goals),
-  and make the first move of each path. Robots whose goal an earlier robot already holds, or
-  which stand on another robot's goal... are planned to stay (their goal would be unreachable:
-  the earlier robot rests there). When a robot finds no path the step is a `PlanningTimeout`
-  (every robot waits: the prioritized planner is not complete).
+  and make the first move of each path. A robot whose goal an earlier robot already holds, or
+  whose goal another robot stands on, is planned to stay this step (robots rest at their goals in
+  these solvers, so two equal goals, or a goal under a robot with nowhere to go, have no
+  solution). When a robot finds no path the step is a `PlanningTimeout` (every robot waits: the
+  prioritized planner is not complete).
 * `CBSPlanner`: the same with conflict-based search (Sharon et al. 2015, optimal in sum of costs)
   within the step's time limit; a search that does not finish in it is a `PlanningTimeout`.
 
@@ -56,12 +57,10 @@ def make_planner(method: str):
 
 
 def _solvers():
-    """(prioritized_plan, cbs): from `qlmujoco.mapf` where the split has landed, else the fleet's."""
-    try:
-        from qlmujoco.mapf.cbs import cbs
-        from qlmujoco.mapf.prioritized import prioritized_plan
-    except ImportError:
-        from qlmujoco.fleet.centralized import cbs, prioritized_plan
+    """(prioritized_plan, cbs) of `qlmujoco.mapf`, imported when first used."""
+    from qlmujoco.mapf.cbs import cbs
+    from qlmujoco.mapf.prioritized import prioritized_plan
+
     return prioritized_plan, cbs
 
 
