@@ -860,5 +860,7 @@ def main(argv=None) -> FilePath:
     return path
 
 
+from . import report_warehouse  # noqa: E402,F401  (registers the warehouse study's kind)
+
 if __name__ == "__main__":
     main()

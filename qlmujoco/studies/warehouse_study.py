@@ -90,12 +90,15 @@ def _check_inputs(ap, args) -> None:
             setattr(args, name, value)
     try:
         problem = load_problem(args.problem)
-        for n in args.robots:
-            problem.robots(n)
-            if n > problem.n_free:
-                raise ProblemError(f"{problem.source}: teamSize: {n} robots, but the map has {problem.n_free} free cells")
     except ProblemError as exc:
-        ap.error(f"{exc}" if "--robots" in str(exc) or "--problem" in str(exc) else f"--robots/--problem: {exc}")
+        ap.error(str(exc))
+    for n in args.robots:
+        try:
+            problem.robots(n)
+        except ProblemError as exc:
+            ap.error(f"--robots {n}: {exc}")
+        if n > problem.n_free:
+            ap.error(f"--robots {n}: {problem.source}: teamSize: more robots than the map's {problem.n_free} free cells")
     have = available_methods()
     if args.methods is None:
         args.methods = ["pibt"] if args.quick else [m for m in ("pibt", "lacam", "windowed") if m in have][:2]

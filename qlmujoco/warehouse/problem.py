@@ -96,8 +96,8 @@ class Problem:
     def robots(self, n: int) -> np.ndarray:
         """The start nodes of the first ``n`` robots; ProblemError when the file holds fewer."""
         if n < 1 or n > self.starts.shape[0]:
-            raise ProblemError(f"{self.source}: agents: asked for {n} robots, the agents file holds "
-                               f"{self.starts.shape[0]} (allowed 1 to {self.starts.shape[0]})")
+            raise ProblemError(f"{self.source}: agentFile: asked for {n} robots, it holds {self.starts.shape[0]} "
+                               f"starts (allowed 1 to {self.starts.shape[0]})")
         return self.starts[:n].copy()
 
     def describe(self) -> str:
