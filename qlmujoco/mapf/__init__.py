@@ -4,4 +4,7 @@
 plain adjacency), its compiled breadth-first distances and their cache; the planners (`pibt`,
 `lacam`, and the prioritized planner and CBS) plan over it with the "grid4" or "rotation" action
 model. Data flows one way: graph -> distances -> planner -> positions (and headings) per step.
+`validator` checks every plan of every planner, written apart from them. The one-shot solvers moved
+from `qlmujoco.fleet.centralized` (`adjacency`, `reservation`, `space_time_astar`, `conflicts`,
+`prioritized`, `cbs`) plan over adjacency tuples, each module readable alone with its reference.
 """
