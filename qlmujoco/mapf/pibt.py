@@ -36,7 +36,6 @@ robots on a 100 x 100 warehouse takes a few milliseconds (`qlmujoco.studies.benc
 
 from __future__ import annotations
 
-import time
 
 import numba
 import numpy as np
@@ -397,25 +396,62 @@ def default_max_steps(graph: Graph, n_robots: int) -> int:
     return int(graph.free.sum()) + 4 * n_robots + 8
 
 
+@numba.njit(cache=True)
+def _solve_loop(table, slots, neighbors, starts, goals, epsilon, rank, random_ties, seed, follow, occupied, reserved,
+                out):
+    """One-shot PIBT, every step compiled: fills ``out`` (int32 (max_steps + 1, n)) row by row
+    and returns T, the first time every robot stands on its goal, or -1 if it never does."""
+    n = starts.shape[0]
+    if random_ties:
+        np.random.seed(seed)
+    pos = starts.copy()
+    out[0, :] = pos
+    elapsed = np.zeros(n, dtype=np.int64)
+    head = np.zeros(n, dtype=np.int64)
+    none = np.full(n, -1, dtype=np.int64)
+    noise = np.empty((n, 5), dtype=np.float64)
+    next_pos = np.empty(n, dtype=np.int32)
+    next_head = np.empty(n, dtype=np.int64)
+    for t in range(out.shape[0]):
+        done = True
+        for i in range(n):
+            if pos[i] != goals[i]:
+                done = False
+            elapsed[i] = 0 if (t == 0 or pos[i] == goals[i]) else elapsed[i] + 1
+        if done:
+            return t
+        if t + 1 == out.shape[0]:
+            break
+        order = np.argsort(-(elapsed + epsilon))  # epsilon makes every priority distinct
+        for i in range(n):
+            for c in range(5):
+                noise[i, c] = np.random.random() if random_ties else rank[c]
+        _pibt_step(table, slots, neighbors, pos, head, False, order, noise, follow, occupied, reserved, none, none,
+                   next_pos, next_head)
+        for i in range(n):
+            pos[i] = next_pos[i]
+        out[t + 1, :] = pos
+    return -1
+
+
 def solve(graph: Graph, starts, goals, follow: str = "any", seed: int = 0, max_steps: int | None = None,
-          time_limit_s: float | None = None, tiebreak: str = "seeded", candidate_rank=None) -> np.ndarray | None:
-    """One-shot MAPF by PIBT (grid4): steps until every robot stands on its goal.
+          tiebreak: str = "seeded", candidate_rank=None) -> np.ndarray | None:
+    """One-shot MAPF by PIBT (grid4): steps until every robot stands on its goal, the whole loop
+    compiled (`PIBTPlanner`'s rules; random ties from numba's generator seeded by ``seed``).
 
     Returns:
         int32 (T + 1, n): row t the robots' nodes at time t, row 0 the starts, row T the goals
         (T the first time all stand on them); None when ``max_steps`` (default
-        `default_max_steps`) or ``time_limit_s`` runs out first (PIBT is incomplete).
+        `default_max_steps`) runs out first (PIBT is incomplete).
     """
-    started = time.perf_counter()
     pos, gl, _ = check_robots(graph, starts, goals, None, False)
     planner = PIBTPlanner(follow=follow, tiebreak=tiebreak, candidate_rank=candidate_rank)
     planner.reset(graph, "grid4", pos.size, seed)
-    rows = [pos.astype(np.int32)]
+    slots = planner.cache.slots(gl)
+    table = planner.cache.table.reshape(planner.cache.table.shape[0], graph.n_nodes, 1)
     limit = default_max_steps(graph, pos.size) if max_steps is None else int(max_steps)
-    for _ in range(limit):
-        if np.array_equal(rows[-1], gl):
-            return np.array(rows, dtype=np.int32)
-        if time_limit_s is not None and time.perf_counter() - started > time_limit_s:
-            return None
-        rows.append(planner.step(rows[-1], None, gl)[0])
-    return np.array(rows, dtype=np.int32) if np.array_equal(rows[-1], gl) else None
+    out = np.empty((limit + 1, pos.size), dtype=np.int32)
+    rank = np.zeros(5) if planner.candidate_rank is None else planner.candidate_rank
+    t = _solve_loop(table, slots, graph.neighbors, pos, gl, planner.epsilon, rank, planner.candidate_rank is None,
+                    int(seed), planner._follow, planner._occupied, planner._reserved, out)
+    return None if t < 0 else out[:t + 1].copy()

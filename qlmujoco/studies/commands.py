@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, dict, str]] = {
     "benchmark_render": ("benchmark_render", {}, "off-screen rendering frame rate"),
     "benchmark_layout": ("benchmark_layout", {}, "fleet layout loading: distance tables, memory-budget refusal"),
     "benchmark_mapf": ("benchmark_mapf", {}, "large-fleet planners: PIBT and LaCAM step time at 100 to 1,000 robots"),
+    "peer_check": ("peer_check", {}, "our PIBT and LaCAM against pymapf's on the same one-shot instances"),
     "report": ("report", {}, "one REPORT.md from every results/*/summary.json"),
     "all": ("run_all", {}, "every experiment with its defaults, then the report"),
     "update_readme": ("update_readme", {}, "refill the README's generated blocks from results/ (in a checkout)"),
