@@ -119,14 +119,11 @@ def _pibt_root(root, table, slots, neighbors, pos, head, rotation, noise, follow
             tried[t] += 1
             if reserved[v] >= 0:
                 continue
-            p = parent_of[t]
-            if p >= 0 and v == pos[p]:
-                continue  # would swap with the robot that pushed a
             k = occupied[v]
+            if k >= 0 and k != a and nxt[k] == pos[a]:
+                continue  # a swap: k (the robot that pushed a, or one LaCAM fixed) moves into a's cell
             if k >= 0 and k != a and (follow == 2 or (follow == 1 and k > a)):
                 continue  # following k is not allowed
-            if k >= 0 and k != a and nxt[k] == pos[a]:
-                continue  # k already moves into a's cell (a fixed robot of LaCAM's): a swap
             reserved[v] = a
             nxt[a] = v
             if k >= 0 and k != a and nxt[k] < 0:
