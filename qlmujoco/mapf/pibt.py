@@ -30,8 +30,9 @@ new cell at the new heading), ties broken towards the cell ahead (as the start k
 random. Rotating robots stay in their cell, as the movement rule requires.
 
 `PIBTPlanner` is the lifelong planner (the `qlmujoco.mapf` calling convention); `solve` runs it
-to all goals for one-shot MAPF. The hot loop (`_pibt_step`) is compiled; one step for 1,000
-robots on a 100 x 100 warehouse takes a few milliseconds (`qlmujoco.studies.benchmark_mapf`).
+to all goals for one-shot MAPF, the whole loop compiled. The hot loop (`_pibt_step`) is
+compiled; step times for 100 to 1,000 robots: `qlmujoco.studies.benchmark_mapf` and
+docs/mapf_planners.md.
 """
 
 from __future__ import annotations
