@@ -111,7 +111,27 @@ def _simulate(grid_map: GridMap, path: Path, controller: str, params: Mapping[st
         "tracking_rms_m": res.tracking_rms,
         "tracking_max_m": res.tracking_max,
         "contacts": res.contacts,
+        **_parts(res, follower),
     }
+
+
+PART_FIELDS = ("electronics_energy_j", "cruise_energy_j", "ramp_energy_j", "in_place_energy_j", "corner_energy_j",
+               "turn_energy_j", "cruise_time_s", "ramp_time_s", "in_place_time_s", "corner_time_s")
+"""Optional fields of a simulation record: its battery energy and time split by what the robot
+did (`energy.motion_parts`); electronics + cruise + ramp + turn = battery energy. Not among
+`SIM_FIELDS` (records stored before them stay valid); NaN for a run without them."""
+
+
+def _parts(res, follower) -> dict:
+    """`PART_FIELDS` of a `SimResult` (NaN where it has no per-period motor energy)."""
+    from .energy import motion_parts
+
+    if res.period_motor_energy is None:
+        return dict.fromkeys(PART_FIELDS, math.nan)
+    parts = motion_parts(res.t, res.v, res.omega, res.period_motor_energy, float(getattr(follower, "speed", 0.12)),
+                         0.0)
+    parts["electronics_energy_j"] = res.battery_energy - res.motor_energy
+    return {k: parts[k] for k in PART_FIELDS}
 
 
 def simulate_task(task: tuple[GridMap, Path, str, Mapping | None]) -> dict:

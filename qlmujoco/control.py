@@ -169,6 +169,65 @@ CORNER_LEAD = 0.1
 (`drive.DriveLoop.latency`)."""
 
 
+ROT_VEL_MAX = math.radians(100.0)
+"""The firmware's rotational velocity limit, rad/s: ARCOS RotVelMax, factory default 100 deg/s (the
+Pioneer 3 Operations Manual's FLASH table as quoted in the `bender_base` ROS package's notes; the
+ceiling RotVelTop is 360 deg/s). The profiled law (``accel``) turns in place at it and never yaws
+faster."""
+ROT_ACCEL = math.radians(100.0)
+"""The firmware's rotational acceleration and deceleration, rad/s^2: ARCOS RotAccel = RotDecel,
+factory default 100 deg/s^2 (same table; `drive.DriveLoop.angular_accel`)."""
+TRANS_ACCEL = 0.3
+"""The firmware's translational acceleration and deceleration, m/s^2: ARCOS TransAccel = TransDecel,
+factory default 300 mm/s^2 (same table; `drive.DriveLoop.linear_accel`). A setting of the robot,
+not a physical limit (the ceiling TransAccelTop is 2000 mm/s^2)."""
+HEADING_ERROR = 0.2
+"""The heading error, rad (11 degrees), that the heading loop must take without asking more than
+the firmware's rotational acceleration (`heading_gain_limit`): about what a corner leaves. An
+assumption; the speed study runs its fastest speed with the resulting gain halved and doubled."""
+
+
+def heading_gain_limit(heading_error: float = HEADING_ERROR, rot_accel: float = ROT_ACCEL) -> float:
+    """The largest heading gain v / lookahead, 1/s, at which a heading oscillation of
+    ``heading_error`` rad needs no more than the rotational acceleration ``rot_accel`` (rad/s^2):
+    ``error * gain^2 <= alpha``, ``gain = sqrt(alpha / error)`` (2.95 /s for 0.2 rad at 100 deg/s^2)."""
+    return math.sqrt(rot_accel / heading_error)
+
+
+def firmware_corner_speed(lookahead: float = LOOKAHEAD, yaw_rate: float = ROT_VEL_MAX) -> float:
+    """The corner speed of the profiled law, m/s: the speed ``v`` at which the exact linearisation's
+    largest yaw rate, ``v / lookahead`` (heading error 90 degrees), is the firmware's rotational
+    velocity limit: ``yaw_rate * lookahead`` (0.175 m/s for 100 deg/s and 0.10 m)."""
+    return yaw_rate * lookahead
+
+
+def trapezoid(distance: float, v_start: float, v_top: float, v_end: float, accel: float,
+              decel: float) -> dict:
+    """Closed form of a trapezoidal speed profile over ``distance`` m: from ``v_start`` speed up at
+    ``accel`` m/s^2 to at most ``v_top``, cruise, slow down at ``decel`` to ``v_end`` (m/s) at the
+    end. Where the straight is too short to reach ``v_top`` the profile is a triangle whose peak
+    ``v_p`` solves ``(v_p^2 - v_start^2) / (2 accel) + (v_p^2 - v_end^2) / (2 decel) = distance``.
+    Returns times (s) and distances (m) of the three parts and the peak speed (m/s):
+    ``{"peak", "ramp_up_s", "ramp_up_m", "cruise_s", "cruise_m", "ramp_down_s", "ramp_down_m", "time_s"}``.
+    Needs ``v_start, v_end <= v_top`` and a distance long enough to go from one to the other."""
+    if not (distance >= 0 and accel > 0 and decel > 0 and 0 <= v_start <= v_top and 0 <= v_end <= v_top):
+        raise ValueError("trapezoid needs distance >= 0, accel, decel > 0 and 0 <= v_start, v_end <= v_top")
+    up = (v_top**2 - v_start**2) / (2 * accel)
+    down = (v_top**2 - v_end**2) / (2 * decel)
+    peak = v_top
+    if up + down > distance:
+        peak = math.sqrt((2 * accel * decel * distance + decel * v_start**2 + accel * v_end**2) / (accel + decel))
+        if peak < max(v_start, v_end) - 1e-12:
+            raise ValueError("the distance is too short to change between v_start and v_end")
+        up = (peak**2 - v_start**2) / (2 * accel)
+        down = (peak**2 - v_end**2) / (2 * decel)
+    cruise = max(0.0, distance - up - down)
+    t_up, t_down = (peak - v_start) / accel, (peak - v_end) / decel
+    t_cruise = cruise / peak if peak > 0 else 0.0
+    return {"peak": peak, "ramp_up_s": t_up, "ramp_up_m": up, "cruise_s": t_cruise, "cruise_m": cruise,
+            "ramp_down_s": t_down, "ramp_down_m": down, "time_s": t_up + t_cruise + t_down}
+
+
 def turn_distances(waypoints: np.ndarray) -> np.ndarray:
     """Per waypoint, how far the path runs on from it before it turns or ends, m: 0 at a waypoint
     where it turns and at the last one; the start counts as straight. ``waypoints``: (m, 2), no
@@ -185,15 +244,34 @@ def turn_distances(waypoints: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _profile(params, s: float) -> float:
+def _profile(params, dyn, s: float) -> float:
     """The speed of the control point with ``s`` m to go to the next turn or the end: the cruise
     speed, or with a corner speed (``params[9]``, NaN: none) no more than the speed from which the
-    firmware's deceleration (``params[10]``) reaches it there, braking ``params[11]`` s early."""
+    firmware's deceleration (``params[10]``) reaches it there, braking ``params[11]`` s early.
+    With the profiled law (``params[12]``, the acceleration, not NaN) also no more than the last
+    period's speed (``dyn[0]``) plus ``accel * control_dt`` (a trapezoid along each straight), and
+    never below the corner speed (the firmware ramps the first part)."""
     speed, corner = params[0], params[9]
     if math.isnan(corner) or corner >= speed:
         return speed
     room = max(0.0, s - params[11] * speed)
-    return min(speed, math.sqrt(corner * corner + 2.0 * params[10] * room))
+    out = min(speed, math.sqrt(corner * corner + 2.0 * params[10] * room))
+    if not math.isnan(params[12]):
+        out = max(corner, min(out, dyn[0] + params[12] * params[15]))
+    return out
+
+
+@numba.njit(cache=True)
+def _retune(params, dyn, speed: float) -> None:
+    """The profiled law's gains for the control point's speed this period (``dyn`` = [speed,
+    lookahead, k_f]): lookahead ``max(d0, v / g)`` (g = ``params[14]``, `heading_gain_limit`) and
+    the vector field's ``k_f = min(k_f0 d0 / d, pi^2 / (8 v T))`` (T = ``params[11]``, the drive
+    loop's latency: a 45-degree phase margin of the distance loop)."""
+    d0, k0 = params[1], params[2]
+    dyn[0] = speed
+    d = max(d0, speed / params[14])
+    dyn[1] = d
+    dyn[2] = min(k0 * d0 / d, math.pi * math.pi / (8.0 * max(speed, 1e-9) * params[11]))
 
 
 # The controllers' state lives in small arrays that the compiled kernels below read and update:
@@ -203,10 +281,10 @@ _INDEX, _SIDE, _DONE = 0, 1, 2
 
 
 @numba.njit(cache=True)
-def _vf_desired(seg, end, ahead, params, state, px: float, py: float) -> tuple[float, float]:
+def _vf_desired(seg, end, ahead, params, dyn, state, px: float, py: float) -> tuple[float, float]:
     """`VectorFieldController.desired_velocity` on the controller's arrays (``seg``: per segment
-    start x, y, unit tangent x, y, length; ``end``: the last waypoint)."""
-    k_f, arrival, slow = params[2], params[3], params[4]
+    start x, y, unit tangent x, y, length; ``end``: the last waypoint; ``dyn``: see `_retune`)."""
+    k_f, arrival, slow = dyn[2], params[3], params[4]
     ex, ey = end[0], end[1]
     r = math.hypot(ex - px, ey - py)
     last = seg.shape[0] - 1
@@ -227,7 +305,7 @@ def _vf_desired(seg, end, ahead, params, state, px: float, py: float) -> tuple[f
         else:
             break
     state[_INDEX] = k
-    speed = _profile(params, max(0.0, length - u) + ahead[k + 1])
+    speed = _profile(params, dyn, max(0.0, length - u) + ahead[k + 1])
     if k == last:
         if r <= arrival:
             state[_DONE] = 1
@@ -238,7 +316,7 @@ def _vf_desired(seg, end, ahead, params, state, px: float, py: float) -> tuple[f
 
 
 @numba.njit(cache=True)
-def _wp_desired(points, ahead, params, state, px: float, py: float) -> tuple[float, float]:
+def _wp_desired(points, ahead, params, dyn, state, px: float, py: float) -> tuple[float, float]:
     """`WaypointController.desired_velocity` on the controller's arrays (``points``: waypoints)."""
     arrival = params[3]
     while state[_DONE] == 0:
@@ -246,7 +324,7 @@ def _wp_desired(points, ahead, params, state, px: float, py: float) -> tuple[flo
         wx, wy = points[i, 0], points[i, 1]
         r = math.hypot(wx - px, wy - py)
         if r > arrival:
-            speed = _profile(params, r + ahead[i])
+            speed = _profile(params, dyn, r + ahead[i])
             return speed * (wx - px) / r, speed * (wy - py) / r
         if i == points.shape[0] - 1:
             state[_DONE] = 1
@@ -256,21 +334,41 @@ def _wp_desired(points, ahead, params, state, px: float, py: float) -> tuple[flo
 
 
 @numba.njit(cache=True)
-def _follow(kind: int, path, end, ahead, params, state, x: float, y: float, yaw: float) -> tuple[float, float]:
+def _follow(kind: int, path, end, ahead, params, dyn, state, x: float, y: float, yaw: float) -> tuple[float, float]:
     """One controller call: (left, right) wheel speeds, rad/s, for axle centre (x, y) m and
     heading ``yaw`` rad; ``kind`` 0 the vector field (``path`` its segments), 1 the waypoint law
     (``path`` its waypoints). With a corner speed the robot turns in place at the corner speed's
     rate and never yaws faster than corner speed / lookahead (both speeds scaled down together,
-    the path's curvature kept)."""
-    d, corner = params[1], params[9]
+    the path's curvature kept). With the profiled law (``params[12]`` not NaN) it turns in place
+    at the firmware's rotational velocity (``params[13]``), never yaws faster, and retunes its
+    lookahead and k_f to the speed it commands (`_retune`)."""
+    d, corner = dyn[1], params[9]
     c, s = math.cos(yaw), math.sin(yaw)
     px, py = x + d * c, y + d * s
     if kind == 0:
-        fx, fy = _vf_desired(path, end, ahead, params, state, px, py)
+        fx, fy = _vf_desired(path, end, ahead, params, dyn, state, px, py)
     else:
-        fx, fy = _wp_desired(path, ahead, params, state, px, py)
+        fx, fy = _wp_desired(path, ahead, params, dyn, state, px, py)
     if state[_DONE]:
         return 0.0, 0.0
+    if not math.isnan(params[12]):
+        v, omega, state[_SIDE] = _steer(fx, fy, c, s, d, state[_SIDE], 1.0)
+        # the yaw rate from which the firmware's deceleration (half of it: a margin for the
+        # latency) stops the robot at the heading of F: sqrt(2 (alpha / 2) |e|), and never more
+        # than the firmware's rotational velocity
+        error = abs(math.atan2(-s * fx + c * fy, c * fx + s * fy))
+        if state[_SIDE] != 0:  # in place, turning the shorter way or the side kept
+            error = max(error, math.pi / 2) if error > 1e-9 else math.pi
+        top = min(params[13], math.sqrt(ROT_ACCEL * error))
+        if state[_SIDE] != 0:  # in place: at that rate; the ramp starts again from the corner speed
+            v, omega = 0.0, top if omega > 0 else -top
+            _retune(params, dyn, min(params[0], corner))
+        else:
+            if abs(omega) > top:
+                scale = top / abs(omega)
+                v, omega = v * scale, omega * scale
+            _retune(params, dyn, math.hypot(fx, fy))
+        return _saturate(v, omega, params[6], params[7], params[8])
     profiled = not math.isnan(corner) and corner < params[0]
     if profiled and c * fx + s * fy < 0.0:  # turning in place: at the corner speed's rate
         norm = math.hypot(fx, fy)
@@ -281,6 +379,10 @@ def _follow(kind: int, path, end, ahead, params, state, x: float, y: float, yaw:
         scale = corner / d / abs(omega)
         v, omega = v * scale, omega * scale
     return _saturate(v, omega, params[6], params[7], params[8])
+
+
+CONTROL_DT = 0.05
+"""The control period the profiled law's ramp assumes, s (`qlmujoco.simulate.CONTROL_HZ`, 20 Hz)."""
 
 
 class _Follower:
@@ -297,49 +399,89 @@ class _Follower:
     `CORNER_LEAD` early (`turn_distances`, `_profile`); turns in place run at
     ``corner_speed / lookahead``, and no command yaws faster than that (speed and yaw rate scaled
     down together, the curvature kept). Without it, at the firmware's 100 deg/s^2 rotational
-    limit the dissertation's law cannot follow a 0.5 m grid's corners above about 0.2 m/s."""
+    limit the dissertation's law cannot follow a 0.5 m grid's corners above about 0.2 m/s.
+
+    ``accel`` (m/s^2; None, the default: the dissertation's law above) switches on the **profiled
+    law**, whose turns do not depend on the cruise speed: in-place turns at the firmware's
+    rotational velocity `ROT_VEL_MAX` (or ``turn_rate``), no command yawing faster; a corner speed
+    from the same limit (`firmware_corner_speed`, unless ``corner_speed`` is given) reached at
+    ``accel`` before each turn and the end; along each straight a trapezoid, the speed rising by
+    ``accel`` per second from the corner speed to the cruise speed (`_profile`, `trapezoid`); and
+    lookahead and k_f retuned at each call to the speed commanded (`_retune`: the dissertation's
+    0.10 m and 20 /m at corners and below 0.3 m/s)."""
 
     _KIND = 0
 
     def _init_follower(self, robot: DiffDrive, speed: float, lookahead: float, turn_rate: float | None,
-                       k_f: float, arrival_radius: float, slow_radius: float, corner_speed: float | None) -> None:
+                       k_f: float, arrival_radius: float, slow_radius: float, corner_speed: float | None,
+                       accel: float | None = None, control_dt: float = CONTROL_DT) -> None:
         if turn_rate is not None and not (turn_rate > 0 and math.isfinite(turn_rate)):
             raise ValueError(f"turn_rate must be positive (None: speed / lookahead), got {turn_rate!r}")
         if corner_speed is not None and not (corner_speed > 0 and math.isfinite(corner_speed)):
             raise ValueError(f"corner_speed must be positive (None: no slowing for turns), got {corner_speed!r}")
+        if accel is not None and not (accel > 0 and math.isfinite(accel)):
+            raise ValueError(f"accel must be positive (None: the dissertation's law), got {accel!r}")
+        if not (control_dt > 0 and math.isfinite(control_dt)):
+            raise ValueError(f"control_dt must be positive, got {control_dt!r}")
         self.robot = robot
         self.speed = float(speed)
         self.lookahead = float(lookahead)
         self.arrival_radius = float(arrival_radius)
+        self.accel = None if accel is None else float(accel)
+        if accel is not None and corner_speed is None:
+            corner_speed = firmware_corner_speed(self.lookahead, ROT_VEL_MAX if turn_rate is None else turn_rate)
         self.corner_speed = None if corner_speed is None else float(corner_speed)
         scale = 1.0 if turn_rate is None else float(turn_rate) * self.lookahead / self.speed
+        firm = accel is not None
         self._params = np.array([self.speed, self.lookahead, float(k_f), self.arrival_radius, float(slow_radius),
                                  scale, 0.5 * robot.track, robot.wheel_radius, robot.max_wheel_speed,
-                                 math.nan if corner_speed is None else float(corner_speed), CORNER_DECEL, CORNER_LEAD])
+                                 math.nan if corner_speed is None else float(corner_speed),
+                                 float(accel) if firm else CORNER_DECEL, CORNER_LEAD,
+                                 float(accel) if firm else math.nan,
+                                 (ROT_VEL_MAX if turn_rate is None else float(turn_rate)) if firm else math.nan,
+                                 heading_gain_limit(), float(control_dt)])
+        self._dyn = np.zeros(3)
         self._state = np.zeros(3, dtype=np.int64)
         self._path = np.zeros((0, 5))
         self._end = np.zeros(2)
         self._ahead = np.zeros(1)
+        self._reset_dyn()
         self.done = False
+
+    def _reset_dyn(self) -> None:
+        """The profiled law starts at the corner speed's gains; the dissertation's law keeps its own."""
+        if self.accel is None:
+            self._dyn[:] = (self.speed, self.lookahead, self._params[2])
+        else:
+            _retune(self._params, self._dyn, min(self.speed, self.corner_speed))
 
     @property
     def turn_rate(self) -> float:
-        """The rate of in-place turns, rad/s: ``turn_rate`` times (corner speed or speed) / speed /
-        lookahead (the dissertation's law: speed / lookahead)."""
+        """The rate of in-place turns, rad/s: with the profiled law the firmware's (`ROT_VEL_MAX`)
+        or ``turn_rate``; else ``turn_rate`` times (corner speed or speed) / speed / lookahead (the
+        dissertation's law: speed / lookahead)."""
+        if self.accel is not None:
+            return float(self._params[13])
         speed = self.speed if self.corner_speed is None else min(self.speed, self.corner_speed)
         return float(self._params[5]) * speed / self.lookahead
+
+    @property
+    def current_lookahead(self) -> float:
+        """The lookahead of the last call, m (the profiled law retunes it; else `lookahead`)."""
+        return float(self._dyn[1])
 
     def _start(self, path: np.ndarray, waypoints: np.ndarray, index: int, done: bool) -> None:
         self._path = np.ascontiguousarray(path, dtype=np.float64)
         self._end = np.asarray(waypoints[-1], dtype=np.float64)
         self._ahead = turn_distances(waypoints)
         self._state[:] = (index, 0, int(done))
+        self._reset_dyn()
         self.done = done
 
     def __call__(self, x: float, y: float, yaw: float) -> tuple[float, float]:
         """(left, right) wheel speeds in rad/s for axle centre (x, y) in m and heading yaw in rad."""
-        out = _follow(self._KIND, self._path, self._end, self._ahead, self._params, self._state, float(x), float(y),
-                      float(yaw))
+        out = _follow(self._KIND, self._path, self._end, self._ahead, self._params, self._dyn, self._state, float(x),
+                      float(y), float(yaw))
         if self._state[_DONE]:
             self.done = True
         return out
@@ -375,10 +517,12 @@ class VectorFieldController(_Follower):
 
     def __init__(self, robot: DiffDrive = PIONEER_3DX, speed: float = SPEED, lookahead: float = LOOKAHEAD,
                  k_f: float = K_F, arrival_radius: float = ARRIVAL_RADIUS, slow_radius: float = SLOW_RADIUS,
-                 turn_rate: float | None = None, corner_speed: float | None = None):
+                 turn_rate: float | None = None, corner_speed: float | None = None, accel: float | None = None,
+                 control_dt: float = CONTROL_DT):
         if not (speed > 0 and lookahead > 0 and k_f > 0 and arrival_radius > 0 and slow_radius > 0):
             raise ValueError("speed, lookahead, k_f, arrival_radius and slow_radius must be positive")
-        self._init_follower(robot, speed, lookahead, turn_rate, k_f, arrival_radius, slow_radius, corner_speed)
+        self._init_follower(robot, speed, lookahead, turn_rate, k_f, arrival_radius, slow_radius, corner_speed,
+                            accel, control_dt)
         self.k_f = float(k_f)
         self.slow_radius = float(slow_radius)
 
@@ -400,7 +544,7 @@ class VectorFieldController(_Follower):
     def desired_velocity(self, px: float, py: float) -> tuple[float, float]:
         """Field velocity (m/s) at control point (px, py); advances the segment index and sets
         `done`. Called by `__call__`; exposed for tests and plots."""
-        out = _vf_desired(self._path, self._end, self._ahead, self._params, self._state, float(px), float(py))
+        out = _vf_desired(self._path, self._end, self._ahead, self._params, self._dyn, self._state, float(px), float(py))
         if self._state[_DONE]:
             self.done = True
         return out
@@ -421,10 +565,11 @@ class WaypointController(_Follower):
 
     def __init__(self, robot: DiffDrive = PIONEER_3DX, speed: float = SPEED, lookahead: float = LOOKAHEAD,
                  arrival_radius: float = ARRIVAL_RADIUS, turn_rate: float | None = None,
-                 corner_speed: float | None = None):
+                 corner_speed: float | None = None, accel: float | None = None, control_dt: float = CONTROL_DT):
         if not (speed > 0 and lookahead > 0 and arrival_radius > 0):
             raise ValueError("speed, lookahead and arrival_radius must be positive")
-        self._init_follower(robot, speed, lookahead, turn_rate, K_F, arrival_radius, SLOW_RADIUS, corner_speed)
+        self._init_follower(robot, speed, lookahead, turn_rate, K_F, arrival_radius, SLOW_RADIUS, corner_speed,
+                            accel, control_dt)
 
     @property
     def index(self) -> int:
@@ -439,7 +584,7 @@ class WaypointController(_Follower):
 
     def desired_velocity(self, px: float, py: float) -> tuple[float, float]:
         """Control-point velocity (m/s) at (px, py); advances the waypoint index and sets `done`."""
-        out = _wp_desired(self._path, self._ahead, self._params, self._state, float(px), float(py))
+        out = _wp_desired(self._path, self._ahead, self._params, self._dyn, self._state, float(px), float(py))
         if self._state[_DONE]:
             self.done = True
         return out
@@ -451,11 +596,12 @@ class Gains:
     dissertation's values by default (section 2.2.2.2: 0.12 m/s, control point 10 cm ahead, 5 cm
     arrival radius; `K_F` measured here). ``k_f`` applies to the vector field only; ``turn_rate``
     None is the law's own in-place turn rate, speed / lookahead; ``corner_speed`` None: no slowing
-    for turns (`_Follower`).
+    for turns; ``accel`` None: the dissertation's law, a number (m/s^2): the profiled law
+    (`_Follower`).
 
     Attributes:
         speed: m/s. lookahead: m. k_f: 1/m. arrival_radius: m. turn_rate: rad/s or None.
-        corner_speed: m/s or None.
+        corner_speed: m/s or None. accel: m/s^2 or None.
     """
 
     speed: float = SPEED
@@ -464,11 +610,12 @@ class Gains:
     arrival_radius: float = ARRIVAL_RADIUS
     turn_rate: float | None = None
     corner_speed: float | None = None
+    accel: float | None = None
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if value is None and f.name in ("turn_rate", "corner_speed"):
+            if value is None and f.name in ("turn_rate", "corner_speed", "accel"):
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
                 raise ValueError(f"Gains.{f.name} must be a positive finite number, got {value!r}")
@@ -477,10 +624,10 @@ class Gains:
         """A fresh ``"vector_field"`` or ``"waypoint"`` controller with these gains."""
         if kind == "vector_field":
             return VectorFieldController(robot, self.speed, self.lookahead, self.k_f, self.arrival_radius,
-                                         turn_rate=self.turn_rate, corner_speed=self.corner_speed)
+                                         turn_rate=self.turn_rate, corner_speed=self.corner_speed, accel=self.accel)
         if kind == "waypoint":
             return WaypointController(robot, self.speed, self.lookahead, self.arrival_radius, turn_rate=self.turn_rate,
-                                      corner_speed=self.corner_speed)
+                                      corner_speed=self.corner_speed, accel=self.accel)
         raise ValueError(f"unknown controller {kind!r}; choose from ['vector_field', 'waypoint']")
 
 

@@ -310,3 +310,58 @@ class Friction:
 
 PIONEER_FRICTION = Friction()
 """The default friction (the values in qlmujoco/models/pioneer3dx/pioneer3dx.xml)."""
+
+
+MOTION_PHASES = ("cruise", "ramp", "in_place", "corner")
+"""The parts of a run's motion `motion_parts` splits its motor energy and time into."""
+CRUISE_SHARE = 0.95
+"""A straight control period counts as cruise at this share of the cruise speed or more."""
+CORNER_YAW_RATE = 0.25
+"""A control period counts as turning (corner or in place) above this yaw rate, rad/s: a 90-degree
+corner at the corner speed yaws at about 1 rad/s, the heading loop's corrections on a straight
+below 0.1 rad/s."""
+
+
+def motion_phase(v, omega, cruise_speed: float, half_track: float = HALF_TRACK) -> np.ndarray:
+    """Per sample, the index into `MOTION_PHASES` of what the robot does at forward speed ``v``
+    (m/s) and yaw rate ``omega`` (rad/s): **in place** where the inner wheel stands or turns
+    backwards (``|v| <= |omega| * half_track``, a pivot or tighter) and it yaws; **corner** where it
+    yaws faster than `CORNER_YAW_RATE` on a wider arc; **cruise** on a straight at `CRUISE_SHARE`
+    of ``cruise_speed`` or more; **ramp** for the rest (speeding up, slowing down, standing)."""
+    v = np.abs(np.asarray(v, dtype=np.float64))
+    w = np.abs(np.asarray(omega, dtype=np.float64))
+    turning = w > CORNER_YAW_RATE
+    in_place = turning & (v <= w * half_track)
+    corner = turning & ~in_place
+    cruise = ~turning & (v >= CRUISE_SHARE * cruise_speed)
+    return np.select([in_place, corner, cruise], [2, 3, 0], default=1)
+
+
+def motion_parts(t, v, omega, period_energy, cruise_speed: float, electronics_power: float,
+                 half_track: float = HALF_TRACK) -> dict:
+    """A run's battery energy and time split by what the robot was doing (`motion_phase`).
+
+    Args:
+        t, v, omega: the trajectory's samples (s, m/s, rad/s), (n,) each (`SimResult`).
+        period_energy: the motor energy of each control period, J, (n - 1,); period k runs from
+            sample k to k + 1 and is classed by the mean of its two samples' speeds.
+        cruise_speed: m/s. electronics_power: W, drawn for the whole run.
+
+    Returns:
+        ``electronics_energy_j`` (power x the run's time) and, per phase of `MOTION_PHASES`,
+        ``<phase>_energy_j`` (motor energy) and ``<phase>_time_s``; ``turn_energy_j`` =
+        in place + corner. The energies add up to motor energy + electronics energy.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    e = np.asarray(period_energy, dtype=np.float64)
+    if len(e) != len(t) - 1:
+        raise ValueError(f"period_energy needs one value per control period ({len(t) - 1}), got {len(e)}")
+    mid = lambda a: 0.5 * (np.asarray(a, dtype=np.float64)[1:] + np.asarray(a, dtype=np.float64)[:-1])  # noqa: E731
+    phase = motion_phase(mid(v), mid(omega), cruise_speed, half_track)
+    dt = np.diff(t)
+    out = {"electronics_energy_j": float(electronics_power * (t[-1] - t[0])) if len(t) else 0.0}
+    for k, name in enumerate(MOTION_PHASES):
+        out[f"{name}_energy_j"] = float(e[phase == k].sum())
+        out[f"{name}_time_s"] = float(dt[phase == k].sum())
+    out["turn_energy_j"] = out["in_place_energy_j"] + out["corner_energy_j"]
+    return out

@@ -67,7 +67,7 @@ import numba
 import numpy as np
 
 from .drive import PIONEER_DRIVE_LOOP, DriveLoop, DriveLoopState
-from .energy import HALF_TRACK, PIONEER_DRIVE_TRAIN, DriveTrain, RunEnergy, applied_torque, run_energy
+from .energy import HALF_TRACK, PIONEER_DRIVE_TRAIN, DriveTrain, RunEnergy, applied_torque, run_energy, wheel_power
 from .files import atomic_output
 from .grid import GridMap
 from .path import Path
@@ -117,6 +117,8 @@ class SimResult:
         control_dt: control period, s.
         t, x, y, yaw, left, right, v, omega: the trajectory at the control rate, float64 (n,)
             each (see `TRAJECTORY_COLUMNS`).
+        period_motor_energy: the motor energy of each control period, J, float64 (n - 1,): period
+            k runs from sample k to k + 1 (their sum is ``motor_energy``); None for an invalid run.
     """
 
     success: bool
@@ -141,6 +143,7 @@ class SimResult:
     right: np.ndarray
     v: np.ndarray
     omega: np.ndarray
+    period_motor_energy: np.ndarray | None = None
 
     @property
     def energy(self) -> float:
@@ -652,6 +655,7 @@ def _result(success, failure, traj, waypoints, wheels, dt, control_dt, steps, co
             end_time) -> SimResult:
     t, xs, ys = traj[:, 0], traj[:, 1], traj[:, 2]
     nan = float("nan")
+    period_energy = None
     if invalid:  # after a MuJoCo reset or a NaN the state is garbage: no metric but time is valid
         distance = effort = rms = worst = nan
         energy = RunEnergy(nan, nan, nan, nan)
@@ -663,6 +667,10 @@ def _result(success, failure, traj, waypoints, wheels, dt, control_dt, steps, co
         rms, worst = float(np.sqrt(np.mean(err**2))), float(err.max())
         torque, speed = wheels.arrays()
         energy = run_energy(torque, speed, dt, end_time, drive_train)
+        periods = len(t) - 1
+        per_step = wheel_power(torque, speed, drive_train)[1].sum(axis=1) * dt
+        if periods and len(per_step) == steps and steps % periods == 0:
+            period_energy = per_step.reshape(periods, steps // periods).sum(axis=1)
     return SimResult(
         success=success,
         failure=failure,
@@ -679,6 +687,7 @@ def _result(success, failure, traj, waypoints, wheels, dt, control_dt, steps, co
         steps=steps,
         control_dt=control_dt,
         **{c: traj[:, i].copy() for i, c in enumerate(TRAJECTORY_COLUMNS)},
+        period_motor_energy=period_energy,
     )
 
 
