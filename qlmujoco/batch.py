@@ -23,6 +23,8 @@ import math
 from dataclasses import asdict
 from typing import Mapping, Sequence
 
+import numpy as np
+
 from .control import VectorFieldController, WaypointController
 from .grid import GridMap
 from .path import Path
@@ -116,10 +118,13 @@ def _simulate(grid_map: GridMap, path: Path, controller: str, params: Mapping[st
 
 
 PART_FIELDS = ("electronics_energy_j", "cruise_energy_j", "ramp_energy_j", "in_place_energy_j", "corner_energy_j",
-               "turn_energy_j", "cruise_time_s", "ramp_time_s", "in_place_time_s", "corner_time_s")
+               "turn_energy_j", "cruise_time_s", "ramp_time_s", "in_place_time_s", "corner_time_s",
+               "rim_speed_sq_m2_s")
 """Optional fields of a simulation record: its battery energy and time split by what the robot
-did (`energy.motion_parts`); electronics + cruise + ramp + turn = battery energy. Not among
-`SIM_FIELDS` (records stored before them stay valid); NaN for a run without them."""
+did (`energy.motion_parts`; electronics + cruise + ramp + turn = battery energy), and
+``rim_speed_sq_m2_s``, the integral over the run of the mean of the two wheels' squared rim speeds
+(m^2/s: a drag of c v^2 W per wheel pair costs c times it, J). Not among `SIM_FIELDS` (records
+stored before them stay valid); NaN for a run without them."""
 
 
 def _parts(res, follower) -> dict:
@@ -131,6 +136,9 @@ def _parts(res, follower) -> dict:
     parts = motion_parts(res.t, res.v, res.omega, res.period_motor_energy, float(getattr(follower, "speed", 0.12)),
                          0.0)
     parts["electronics_energy_j"] = res.battery_energy - res.motor_energy
+    radius = float(getattr(getattr(follower, "robot", None), "wheel_radius", 0.0975))
+    rim = 0.5 * ((radius * res.left) ** 2 + (radius * res.right) ** 2)
+    parts["rim_speed_sq_m2_s"] = float(np.sum(0.5 * (rim[1:] + rim[:-1]) * np.diff(res.t))) if len(rim) > 1 else 0.0
     return {k: parts[k] for k in PART_FIELDS}
 
 

@@ -265,13 +265,17 @@ def _profile(params, dyn, s: float) -> float:
 def _retune(params, dyn, speed: float) -> None:
     """The profiled law's gains for the control point's speed this period (``dyn`` = [speed,
     lookahead, k_f]): lookahead ``max(d0, v / g)`` (g = ``params[14]``, `heading_gain_limit`) and
-    the vector field's ``k_f = min(k_f0 d0 / d, pi^2 / (8 v T))`` (T = ``params[11]``, the drive
-    loop's latency: a 45-degree phase margin of the distance loop)."""
+    the vector field's ``k_f = min(k_f0 d0 / d, k_f0 SPEED / v, pi^2 / (8 v T))``: the distance
+    loop no faster against the heading loop than at the dissertation's tuning (k_f d = 2), its
+    rate ``(2/pi) k_f v`` no faster than there (1.5 /s: at 0.3 m/s with k_f 19.7 the two loops
+    hunted, the tour's time differing by 19 % between 10 ms and 1.25 ms physics steps), and a
+    45-degree phase margin against the drive loop's latency T = ``params[11]``."""
     d0, k0 = params[1], params[2]
     dyn[0] = speed
     d = max(d0, speed / params[14])
     dyn[1] = d
-    dyn[2] = min(k0 * d0 / d, math.pi * math.pi / (8.0 * max(speed, 1e-9) * params[11]))
+    v = max(speed, 1e-9)
+    dyn[2] = min(k0 * d0 / d, k0 * SPEED / v, math.pi * math.pi / (8.0 * v * params[11]))
 
 
 # The controllers' state lives in small arrays that the compiled kernels below read and update:
