@@ -175,3 +175,30 @@ def test_report_builds_from_tiny_runs_of_every_experiment(tiny_study):
     assert re.search(r"\| lars_map2 \| \d+ \| ok \|", report)
     links = re.findall(r"\]\(([^)]+\.png)\)", report)
     assert len(links) >= 4 + 3 * 2 and all((results / link).exists() for link in links)
+
+
+def test_turns_by_kind_from_a_record_and_their_three_prices():
+    from qlmujoco.studies.energy_study import fit_three_kinds, kind_counts
+
+    # 2 quarter turns before the first move, then a corner and a reversal: turns 2 + 1 + 2 = 5,
+    # after the first move 3; metrics counts in place 2 + 2 (the reversal), corners 1.
+    rec = {"turns": 5, "turns_after_first_move": 3, "in_place_turns": 4, "corner_turns": 1}
+    assert kind_counts(rec) == (2, 1, 1)
+    # hand-made runs with known prices: 20 J/m, 17 J a quarter turn on the spot, 12 J a corner, 45 J
+    # a reversal, 100 J fixed, plus a little noise
+    rng = np.random.default_rng(3)
+    rows = []
+    for k in range(40):
+        s, c, r, length = int(rng.integers(0, 3)), int(rng.integers(0, 6)), int(rng.integers(0, 2)), float(rng.uniform(2, 9))
+        rows.append({"path_length_m": length, "turns": s + c + 2 * r, "turns_after_first_move": c + 2 * r,
+                     "in_place_turns": s + 2 * r, "corner_turns": c,
+                     "battery_energy_j": 20 * length + 17 * s + 12 * c + 45 * r + 100 + rng.normal(0, 0.5)})
+    fit = fit_three_kinds(rows)
+    assert fit["reversal_measured"]
+    for k, v in (("a", 20), ("b_s", 17), ("b_c", 12), ("b_r", 45)):
+        assert fit["coef"][k]["value"] == pytest.approx(v, abs=1.0)
+    # no reversal among the runs: priced as two quarter turns in place
+    no_rev = [dict(r, in_place_turns=r["turns"] - r["turns_after_first_move"]) for r in rows if kind_counts(r)[2] == 0]
+    fit = fit_three_kinds(no_rev)
+    assert not fit["reversal_measured"]
+    assert fit["coef"]["b_r"]["value"] == pytest.approx(2 * fit["coef"]["b_s"]["value"])

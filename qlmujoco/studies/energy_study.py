@@ -59,7 +59,8 @@ DEFAULT_MAPS = ("lars_map1", "lars_map2", "cba_library")
 MAP_PRESETS = {"lars_map1": "lars2023", "lars_map2": "lars2023", "cba_library": "cba2022"}
 """Schedule and reward preset of each map (the dissertation's); other maps get ``lars2023``."""
 REWARD_PLANNERS = ("ql", "dijkstra", "astar", "bfs", "optimal")
-DISPLAY = {"ql": "QL", "dijkstra": "Dijkstra", "astar": "A*", "bfs": "BFS", "optimal": "Optimal", "energy": "Energy"}
+DISPLAY = {"ql": "QL", "dijkstra": "Dijkstra", "astar": "A*", "bfs": "BFS", "optimal": "Optimal", "energy": "Energy",
+           "priced": "Priced"}
 DEFAULT_TURN_COSTS = tuple(float(t) for t in range(11)) + (4.55,)
 DEFAULT_STARTS, DEFAULT_ROBUST_STARTS, DEFAULT_SWEEP_STARTS = 10, 5, 10
 UNCERTAIN = {
@@ -253,6 +254,101 @@ def fit_by_kind(ok: list[dict]) -> dict:
     single = fit_linear({"a": cols["a"], "b": [r["turns"] for r in ok]}, y)
     fit["residual_sd_j"], fit["single_turn_residual_sd_j"] = _residual_sd(fit), _residual_sd(single)
     return fit
+
+
+def kind_counts(row: dict) -> tuple[int, int, int]:
+    """(quarter turns before the first move, corners, reversals) of a run's record: the turns
+    before the first move are ``turns - turns_after_first_move``, a reversal is 2 of the record's
+    in-place turns after the first move (`metrics.turn_kinds`, `turn_price.turn_counts`)."""
+    start = int(row["turns"]) - int(row["turns_after_first_move"])
+    return start, int(row["corner_turns"]), (int(row["in_place_turns"]) - start) // 2
+
+
+def fit_three_kinds(ok: list[dict]) -> dict:
+    """``battery = a * length + b_s * start turns + b_c * corners + b_r * reversals + c`` over the
+    runs ``ok``; where no run reverses (a column of zeros: no price to measure) the reversal is
+    priced as two quarter turns in place, ``b_r = 2 b_s``, from the fit without it (``reversal_measured``
+    False)."""
+    counts = [kind_counts(r) for r in ok]
+    cols = {"a": [r["path_length_m"] for r in ok], "b_s": [k[0] for k in counts], "b_c": [k[1] for k in counts]}
+    y = [r["battery_energy_j"] for r in ok]
+    if any(k[2] for k in counts):
+        fit = fit_linear({**cols, "b_r": [k[2] for k in counts]}, y)
+        if "note" not in fit:
+            return {**fit, "reversal_measured": True}
+    fit = fit_linear(cols, y)
+    b_s = fit["coef"]["b_s"]
+    fit["coef"]["b_r"] = {k: 2 * v for k, v in b_s.items() if k != "se"} | {"se": 2 * b_s["se"]}
+    return {**fit, "reversal_measured": False}
+
+
+def turn_prices(main_rows: list[dict], study: "Study", fits: dict) -> list[dict]:
+    """Item 5 of issue 24, per map and controller: the prices of a quarter turn in place, a corner
+    and a reversal (`fit_three_kinds`), the exact optimum under them (`turn_price.plan_priced`)
+    from every start, on how many starts its path differs from the ``energy`` planner's (which
+    prices every turn alike), the simulated battery energy of the differing paths against the
+    energy planner's on the same starts, and the planners' ranking with the priced planner in."""
+    from qlmujoco import Pose, build_mdp
+    from qlmujoco.batch import simulate_paths
+    from qlmujoco.planners import plan_optimal
+    from qlmujoco.turn_price import TurnPrices, path_price, plan_priced
+
+    out = []
+    for n, m in study.maps.items():
+        for c in study.args.controllers:
+            rows = _select(main_rows, map=n, controller=c)
+            ok = [r for r in rows if r["success"] and r["planner"] in REWARD_PLANNERS]
+            fit = fit_three_kinds(ok)
+            coef = {k: fit["coef"][k]["value"] for k in ("a", "b_s", "b_c", "b_r")}
+            entry = {"map": n, "controller": c, "runs": fit["n"], "reversal_measured": fit["reversal_measured"],
+                     "prices_j": {k: coef[k] for k in ("b_s", "b_c", "b_r")}, "j_per_m": coef["a"],
+                     "intervals": {k: [fit["coef"][k]["low"], fit["coef"][k]["high"]] for k in ("b_s", "b_c", "b_r")}}
+            w, _ = calibrated_weights(fits[n][c]["battery_energy_j"], m.cell_size)
+            if "note" in fit or w is None or not all(math.isfinite(v) for v in coef.values()) or coef["a"] <= 0:
+                out.append({**entry, "not_determined": fit.get("note", "a price is not finite or J/m <= 0")})
+                continue
+            prices = TurnPrices(coef["a"] * m.cell_size, *(max(0.0, coef[k]) for k in ("b_s", "b_c", "b_r")))
+            mdp, energy_mdp = build_mdp(m, study.weights(n)), build_mdp(m, w)
+            differ, saving = [], []
+            for s in study.starts[n]:
+                pose = s if isinstance(s, Pose) else Pose(*s)
+                priced, alike = plan_priced(mdp, pose, prices), plan_optimal(energy_mdp, pose)
+                if priced.success and alike.success and list(priced.actions) != list(alike.actions):
+                    differ.append((pose, priced))
+                    saving.append(path_price(alike, prices) - path_price(priced, prices))
+            sims = simulate_paths(m, [p for _, p in differ], c, jobs=study.args.jobs, params=study.nominal) if differ else []
+            by_start = {(r["row"], r["col"], r["heading"]): r for r in rows if r["planner"] == "energy"}
+            pairs = [(sim["battery_energy_j"], by_start[(p.row, p.col, p.heading)]["battery_energy_j"])
+                     for (p, _), sim in zip(differ, sims)
+                     if sim["success"] and by_start.get((p.row, p.col, p.heading), {}).get("success")]
+            priced_rows = [{**by_start[(p.row, p.col, p.heading)], "planner": "priced", **sim}
+                           for (p, _), sim in zip(differ, sims) if (p.row, p.col, p.heading) in by_start]
+            same = [{**r, "planner": "priced"} for k, r in by_start.items()
+                    if k not in {(p.row, p.col, p.heading) for p, _ in differ}]
+            planners = [p for p in study.args.planners]
+            before = ranking(rows, planners)["order"]
+            after = ranking(rows + priced_rows + same, planners + ["priced"])["order"]
+            out.append({**entry, "not_determined": None, "starts": len(study.starts[n]), "paths_differ": len(differ),
+                        "predicted_saving_j": float(np.mean(saving)) if saving else 0.0,
+                        "measured": {"starts": len(pairs), "priced_j": float(np.mean([a for a, _ in pairs])) if pairs
+                                     else math.nan, "energy_j": float(np.mean([b for _, b in pairs])) if pairs
+                                     else math.nan},
+                        "order": before, "order_with_priced": after,
+                        "ranking_changed": [g for g in after if "priced" not in g] != [[p for p in g] for g in before]})
+    return out
+
+
+def format_turn_prices(rows: list[dict]) -> str:
+    return markdown_table(
+        ["map", "controller", "in place (J / quarter)", "corner (J)", "reversal (J)", "paths that differ",
+         "predicted saving (J)", "measured: priced / energy planner (J)", "ranking with the priced planner"],
+        [[r["map"], r["controller"]] + ([f"not determined: {r['not_determined']}"] + [""] * 6 if r["not_determined"] else
+          [f"{r['prices_j']['b_s']:.1f}", f"{r['prices_j']['b_c']:.1f}",
+           f"{r['prices_j']['b_r']:.1f}" + ("" if r["reversal_measured"] else " (2 x in place: no reversal run)"),
+           f"{r['paths_differ']} of {r['starts']}", f"{r['predicted_saving_j']:.1f}",
+           f"{_num(r['measured']['priced_j'], 0)} / {_num(r['measured']['energy_j'], 0)} ({r['measured']['starts']} starts)",
+           format_order(r["order_with_priced"]) + (" (changed)" if r["ranking_changed"] else "")])
+         for r in rows])
 
 
 def _residual_sd(fit: dict) -> float:
@@ -724,8 +820,9 @@ def analyse_and_write(study: Study, args, files, t_start: float) -> dict:
         "a run whose plan failed counts as a failed run",
         "machine": machine(),
     }
+    priced = turn_prices(main_rows, study, fits) if "energy" in args.planners else []
     summary = {"meta": meta, "records": records, "fits": fits, "comparisons": comparisons, "robustness": rob,
-               "sweep": sweep}
+               "sweep": sweep, "turn_prices": priced}
 
     keep_only(out / "runs.jsonl", list(every))  # the store now holds this run's records and no others
     write_csv(out / "runs.csv", list(every.values()), RUN_FIELDS)
@@ -746,6 +843,8 @@ def analyse_and_write(study: Study, args, files, t_start: float) -> dict:
     print("\nFits (95 % intervals):\n" + format_fits(fits))
     print("\nBattery energy by kind of turn (95 % intervals):\n" + format_fits_by_kind(fits))
     print("\n" + format_comparisons(comparisons))
+    if priced:
+        print("\nTurns priced by kind, and the exact optimum under those prices:\n" + format_turn_prices(priced))
     if rob:
         print(f"\nRobustness ({args.controllers[0]}):\n" + format_robustness(rob))
     if sweep:
