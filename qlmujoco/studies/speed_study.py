@@ -709,6 +709,7 @@ def format_least(least: list[dict]) -> str:
 
 
 def format_best(best: list[dict]) -> str:
+    best = [b for b in best if "binds_at_m_s" in b]  # a summary from before the profiled law has none
     return markdown_table(
         ["map", "controller", "accel (m/s²)", "electronics (W)", "least-energy speed within the limit (m/s)",
          "battery (J)", "at 0.12 m/s (J)", "saving (both within the limit)", "tracking max (cm)", "clearance (cm)",
@@ -734,7 +735,7 @@ def format_turn_cell(rows: list[dict]) -> str:
 def answer(summary: dict) -> str:
     """The study's answer in plain words."""
     meta = summary["meta"]
-    draw = meta["electronics_power_w"]
+    draw = meta.get("electronics_power_w", 15.0)
     lines = ["What speed a Pioneer should cruise at (battery energy: motors plus the electronics' draw; means per "
              f"run over {len(PLANNERS)} planners x the sampled starts; the profiled law at every speed):"]
     checks = summary["physics"]["timestep"]
@@ -753,6 +754,8 @@ def answer(summary: dict) -> str:
         gap = max(abs(p["motion_power_w"] / p["published_w"] - 1) for p in curve)
         lines.append(f"  Driving straight, the motors draw within {100 * gap:.1f} % of the published P3-DX measurement "
                      f"from {curve[0]['speed_m_s']:g} to {curve[-1]['speed_m_s']:g} m/s.")
+    if "least_energy" not in summary:  # a summary written before the profiled law
+        return "\n".join(lines + ["- (A summary from before the profiled law: run the study again for the answer.)"])
     for b in summary["least_energy"]:
         if b["electronics_w"] != draw or b["viscous_w_s2_m2"] != 0.0:
             continue
