@@ -569,9 +569,12 @@ def plot_energy_vs_speed(path, records, least, study) -> None:
             xs = [r["speed_m_s"] for r in mine]
             ax.stackplot(xs, *[[r[k] for r in mine] for k in PART_ENERGIES], labels=[PART_LABELS[k] for k in PART_ENERGIES],
                          alpha=0.75)
+            styles = iter(["s--", "^:", "v-.", "d--"])
             for (_, _, acc, _), rs in sorted(groups.items()):
-                ax.plot([r["speed_m_s"] for r in rs], [r["battery_energy_j"] for r in rs], "o-" if acc == acc0 else "s--",
-                        ms=3, color="k", alpha=1.0 if acc == acc0 else 0.5, label=f"battery, {acc:g} m/s^2")
+                rs = [r for r in rs if r["success_rate"] == 1.0]  # a mean over the successful runs alone hides failures
+                ax.plot([r["speed_m_s"] for r in rs], [r["battery_energy_j"] for r in rs],
+                        "o-" if acc == acc0 else next(styles), ms=3, color="k", alpha=1.0 if acc == acc0 else 0.55,
+                        label=f"battery, {acc:g} m/s^2 (speeds where every run succeeded)")
             pick = next((b for b in least if b["map"] == name and b["controller"] == c and b["acceleration_m_s2"] == acc0
                          and b["electronics_w"] == draw and b["determined"]), None)
             if pick:
