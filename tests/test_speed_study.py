@@ -130,8 +130,9 @@ def test_tiny_speed_study_writes_every_field(tiny_study):
         assert set(p) >= {"speed_m_s", "motion_power_w", "published_w"}
         assert p["published_w"] == pytest.approx(0.29 + 7.4 * p["speed_m_s"])
     assert len(disk["physics"]["timestep"]) == 2 * 2  # each controller at 0.12 and 0.3 m/s
-    rows = (out / "runs.csv").read_text().splitlines()
-    assert "timed_out" in rows[0] and "ramp_energy_j" in rows[0]
+    header = (out / "runs.csv").read_text().splitlines()[0].split(",")
+    assert "timed_out" in header and "ramp_energy_j" in header
+    assert len(header) == len(set(header))  # no column twice
 
 
 def test_tiny_speed_study_resumes_without_simulating(tiny_study, capsys):

@@ -119,7 +119,7 @@ RECORD_FIELDS = ("map", "controller", "acceleration_m_s2", "electronics_w", "spe
 RUN_FIELDS = ("key", "map", "planner", "controller", "acceleration_m_s2", "speed_m_s", "row", "col", "heading", "seed",
               "planned_ok", "forward_moves", "path_length_m", "turns", "in_place_turns", "corner_turns", "success",
               "timed_out", "failure", "time_s", "distance_m", "effort_rad", "mechanical_energy_j", "motor_energy_j",
-              "battery_energy_j", *PART_FIELDS, "rim_speed_sq_m2_s", "mean_power_w", "tracking_rms_m",
+              "battery_energy_j", *PART_FIELDS, "mean_power_w", "tracking_rms_m",
               "tracking_max_m", "contacts")
 
 
