@@ -21,22 +21,36 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shlex
 import signal
 import sys
 import time
 from pathlib import Path as FilePath
-from typing import Callable, Iterator, NoReturn, Sequence
+from typing import IO, Callable, Iterator, NoReturn, Sequence
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: folders are not locked
+    fcntl = None
 
 INTERRUPTED_STATUS = 130
 """Exit status after SIGINT (128 + 2, the shell's convention)."""
 BAD_INPUT_STATUS = 2
 """Exit status of a command refused for bad input before any work (argparse's)."""
 MANIFEST = "manifest.json"
+LOCK = ".qlmujoco-run.lock"
+"""The lock file of an output folder: a run holds an exclusive `fcntl.flock` on it for its life
+(`claim_folder`), and writes its pid and command into it for the run it refuses."""
 
 
 def say(message: str) -> None:
     """Print ``message`` to stderr at once (progress goes to stderr, results to stdout)."""
     print(message, file=sys.stderr, flush=True)
+
+
+def count_of(n: int, noun: str) -> str:
+    """``1 file``, ``2 files``: ``n`` and ``noun``, plural (an ``s`` added) unless ``n`` is 1."""
+    return f"{n:,} {noun}{'' if n == 1 else 's'}"
 
 
 def refuse(message: str) -> NoReturn:
@@ -201,6 +215,58 @@ def check_output_dir(out: FilePath, option: str = "--out") -> FilePath:
     return out
 
 
+_HELD: dict[str, IO] = {}
+"""The folders this process holds, by resolved path: their open lock files."""
+
+
+def claim_folder(out: FilePath, command: Sequence[str], option: str = "--out") -> None:
+    """Make this process the one run writing into the folder ``out``: an exclusive, non-blocking
+    `fcntl.flock` on ``out/`` `LOCK`, held until `release_folder` or the process ends (the kernel
+    drops it then, however the process ended: no stale lock). A folder this process already holds
+    is claimed again (a run that an exception ended in the same process, e.g. in a test).
+
+    Raises:
+        OutputError: another process holds the folder; the message names its pid and command.
+    """
+    key = str(FilePath(out).resolve())
+    path = FilePath(out) / LOCK
+    f = _HELD.get(key)
+    while f is None and fcntl is not None:
+        f = open(path, "a+", encoding="utf-8")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "a process that has not yet written its pid"
+            f.close()
+            raise OutputError(f"{option} {out}: another run is writing into it ({holder}); wait for it to end, "
+                              f"or choose another {option}") from None
+        try:  # the file locked is still the folder's (not one a finishing run removed meanwhile)
+            same = os.fstat(f.fileno()).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            _HELD[key] = f
+        else:
+            f.close()
+            f = None
+    if f is not None:
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()}, started {time.strftime('%Y-%m-%d %H:%M:%S')}: {shlex.join(command)}\n")
+        f.flush()
+
+
+def release_folder(out: FilePath) -> None:
+    """Let other runs into ``out`` (`claim_folder`) and remove the lock file, so that a completed
+    run's folder holds what its manifest lists; nothing when this process does not hold it."""
+    f = _HELD.pop(str(FilePath(out).resolve()), None)
+    if f is not None:
+        with contextlib.suppress(FileNotFoundError):
+            (FilePath(out) / LOCK).unlink()  # while still locked: a waiting claim sees a new file
+        f.close()  # closing the file drops the lock
+
+
 class RunFiles:
     """The files one run writes into its output folder, listed in ``<out>/manifest.json``.
 
@@ -238,17 +304,19 @@ class RunFiles:
             OutputError: ``out`` is not a usable folder, or its manifest cannot be read.
         """
         out = check_output_dir(out, option)
+        command = list(sys.argv if command is None else command)
+        claim_folder(out, command, option)  # before anything in the folder is read or touched
         kept = [k for k in keep if (out / k).is_file()]
         superseded = [f for f in previous_run_files(out) if f not in kept]
         if superseded:
-            say(f"the previous run's {len(superseded)} files in {out}/ stay until this run replaces them; "
+            say(f"the previous run's {count_of(len(superseded), 'file')} in {out}/ stay until this run replaces them; "
                 "those it does not write again are removed when it completes")
-        listed = set(kept) | set(superseded) | {MANIFEST}
+        listed = set(kept) | set(superseded) | {MANIFEST, LOCK}
         strays = [p for p in out.rglob("*") if p.is_file() and p.relative_to(out).as_posix() not in listed]
         if strays:
-            say(f"note: {out}/ holds {len(strays)} files that no manifest lists (e.g. "
+            say(f"note: {out}/ holds {count_of(len(strays), 'file')} that no manifest lists (e.g. "
                 f"{strays[0].relative_to(out)}); left as they are")
-        run = cls(out, list(sys.argv if command is None else command))
+        run = cls(out, command)
         run.strays = {p.relative_to(out).as_posix() for p in strays}
         run.files = list(kept)
         run.superseded = superseded
@@ -273,7 +341,7 @@ class RunFiles:
         earlier run left and this one rewrote (written by code that did not call `add`)."""
         for p in sorted(self.out.rglob("*")):
             rel = p.relative_to(self.out).as_posix()
-            if not p.is_file() or rel == MANIFEST or rel in self.strays or rel in self.files or ".tmp" in p.name:
+            if not p.is_file() or rel in (MANIFEST, LOCK) or rel in self.strays or rel in self.files or ".tmp" in p.name:
                 continue
             if rel in self.superseded:
                 if p.stat().st_mtime < self.started_at:
@@ -289,15 +357,17 @@ class RunFiles:
         _remove_files(self.out, self.superseded)
         self.superseded = []
         self._write()
+        release_folder(self.out)
 
     def describe(self) -> str:
         """One line on what the folder holds, e.g. for the interrupt message (after `sync`)."""
         self.sync()
-        earlier = (f"; {len(self.superseded)} files of the previous run stay until a run completes"
+        earlier = (f"; {count_of(len(self.superseded), 'file')} of the previous run "
+                   f"{'stays' if len(self.superseded) == 1 else 'stay'} until a run completes"
                    if self.superseded else "")
         if not self.files:
             return f"nothing finished yet; {self.out}/{MANIFEST} lists no files of this run{earlier}"
-        return (f"kept {len(self.files)} finished files in {self.out}/ ({', '.join(self.files[:4])}"
+        return (f"kept {len(self.files)} finished {'file' if len(self.files) == 1 else 'files'} in {self.out}/ ({', '.join(self.files[:4])}"
                 f"{', ...' if len(self.files) > 4 else ''}), listed in {MANIFEST}{earlier}")
 
     def _write(self) -> None:

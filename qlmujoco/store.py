@@ -150,9 +150,22 @@ def load_store(path: str | os.PathLike, required: Sequence[str] = ()) -> dict[st
 
 def keep_only(path: str | os.PathLike, keys: Sequence[str]) -> None:
     """Rewrite the store (atomically) to hold one record per key of ``keys``, in that order: what a
-    study that completed made, and nothing of earlier runs. Keys not in the store are skipped."""
+    study that completed made, and nothing of earlier runs.
+
+    This is a study's check at completion: a run never reports complete what its store does not
+    hold (another process that rewrote the store under it, a disk that lost lines).
+
+    Raises:
+        StoreError: a key has no intact record in the store; the store is then left as it is.
+    """
     records = read_store(path, report=lambda message: None)
-    _rewrite(FilePath(path), [records[k] for k in dict.fromkeys(keys) if k in records])
+    wanted = list(dict.fromkeys(keys))
+    missing = [k for k in wanted if k not in records]
+    if missing:
+        raise StoreError(f"{path}: holds {len(wanted) - len(missing)} of this run's {len(wanted)} records, so the "
+                         "run is not complete (did another process write into it?); the same command with "
+                         "--resume computes the missing ones")
+    _rewrite(FilePath(path), [records[k] for k in wanted])
 
 
 def _rewrite(path: FilePath, records) -> None:

@@ -358,10 +358,10 @@ def test_update_readme_fills_only_the_marked_blocks(tmp_path):
 
 
 def test_run_files_remove_only_what_the_previous_manifest_lists_and_only_once_replaced(tmp_path):
-    from qlmujoco.cli import MANIFEST, OutputError, RunFiles
+    from qlmujoco.cli import LOCK, MANIFEST, OutputError, RunFiles
 
-    def on_disk():
-        return sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    def on_disk():  # the lock file of a live run aside (a completed run removes it)
+        return sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file() and p.name != LOCK)
 
     out = tmp_path / "run"
     first = RunFiles.start(out, ["first"])
@@ -396,6 +396,7 @@ def test_run_files_remove_only_what_the_previous_manifest_lists_and_only_once_re
     (out / "late.txt").write_text("rewritten without add")  # picked up by sync as this run's
     third.finish()
     assert on_disk() == sorted([MANIFEST, "late.txt", "mine.txt"])  # the rest went once the run completed
+    assert not (out / LOCK).exists()
     assert not (out / "tables").exists()  # folders left empty go too
     assert outside.exists()  # never anything outside the folder
     assert json.loads((out / MANIFEST).read_text())["files"] == ["late.txt"]

@@ -18,7 +18,7 @@ from pathlib import Path as FilePath
 from typing import Iterator, Sequence
 
 from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse
-from qlmujoco.store import BACKENDS, BackendError, backend_session
+from qlmujoco.store import BACKENDS, BackendError, StoreError, backend_session
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -115,7 +115,10 @@ def study_run(args: argparse.Namespace, stores: Sequence[str]) -> Iterator[RunFi
             return f"{files.describe()}; the same command with --resume goes on from {resume_from}"
 
         with interruptible(kept):
-            yield files
+            try:
+                yield files
+            except StoreError as exc:  # the check at completion (`store.keep_only`)
+                raise SystemExit(f"error: {exc}") from None
 
 
 def load_average() -> list[float]:
