@@ -15,8 +15,11 @@ yaw of the lower-left pixel in the map frame), ``occupied_thresh``, ``free_thres
 * ``trinary``: ``p > occupied_thresh`` occupied, ``p < free_thresh`` free, anything else unknown;
 * ``scale``: the same, except that a pixel with any transparency (alpha < 255) is unknown and the
   values in between are graded occupancies, not unknown;
-* ``raw``: ``x`` itself is the occupancy in percent (after ``negate``, which flips ``x`` to
-  ``255 - x``): free when ``x / 100 < free_thresh``, unknown above 100, otherwise occupied.
+* ``raw``: the value itself is the occupancy in percent, the thresholds unused (ROS wiki,
+  "map_server", Value Interpretation: "this mode will output x for each pixel"; Nav2's map_server:
+  0 free, 1 to 100 occupied, 101 and above unknown). The value is the integer mean of the
+  channels, as map_server computes it, flipped to ``255 - x`` by ``negate``: **free exactly where
+  it is 0**, occupied (graded) from 1 to 100, unknown above.
 
 A pixel is **free only where map_server would give it occupancy 0**; occupied, unknown and scale
 mode's graded pixels all block (unknown space is an obstacle: nothing says the robot may drive there).
@@ -97,7 +100,12 @@ def _yaml_fields(path: FilePath, text: str) -> tuple[dict, dict[str, int]]:
         raise MapError(f"{where}: not valid YAML ({getattr(exc, 'problem', None) or exc})") from None
     if not isinstance(data, dict) or node is None:
         raise MapError(f"{path}: not a map_server YAML file (expected key: value lines)")
-    lines = {str(k.value): k.start_mark.line + 1 for k, _ in node.value}
+    lines: dict[str, int] = {}
+    for k, _ in node.value:
+        key, line = str(k.value), k.start_mark.line + 1
+        if key in lines:  # PyYAML keeps the last silently; the package's own map format refuses a repeat
+            raise MapError(f"{path}:{line}: key {key!r} given twice (first on line {lines[key]}); give each key once")
+        lines[key] = line
     return data, lines
 
 
@@ -188,13 +196,19 @@ def ros_pixel_classes(info: RosMapInfo) -> np.ndarray:
     """Each pixel FREE, OCCUPIED or UNKNOWN under map_server's rules (module docstring): uint8 (H, W),
     image row 0 first."""
     x, alpha = _read_image(info)
+    if info.mode == "raw":
+        # map_server's raw value: the channels' integer mean (negated first: 255 - it), published as
+        # the occupancy itself, thresholds unused: 0 free, 1..100 occupied (graded), above 100 unknown.
+        v = np.floor(x + 1e-9)
+        if info.negate:
+            v = 255.0 - v
+        classes = np.full(x.shape, UNKNOWN, dtype=np.uint8)
+        classes[v == 0] = FREE
+        classes[(v >= 1) & (v <= 100)] = OCCUPIED
+        return classes
     if info.negate:
         x = 255.0 - x
     classes = np.full(x.shape, UNKNOWN, dtype=np.uint8)
-    if info.mode == "raw":
-        classes[x / 100.0 < info.free_thresh] = FREE
-        classes[(x / 100.0 >= info.free_thresh) & (x <= 100)] = OCCUPIED
-        return classes
     p = (255.0 - x) / 255.0
     classes[p > info.occupied_thresh] = OCCUPIED
     classes[p < info.free_thresh] = FREE

@@ -47,7 +47,22 @@ def test_scale_mode_reads_transparency_as_unknown_and_raw_mode_reads_percent(tmp
     trinary = ros_pixel_classes(read_ros_yaml(write_ros(tmp_path, rgba, image_mode="RGBA", name="t")))
     assert trinary.tolist() == [[FREE, FREE, OCCUPIED, UNKNOWN]]  # alpha ignored
     raw = ros_pixel_classes(read_ros_yaml(write_ros(tmp_path, [[0, 19, 20, 100, 101, 255]], mode="raw", name="r")))
-    assert raw.tolist() == [[FREE, FREE, OCCUPIED, OCCUPIED, UNKNOWN, UNKNOWN]]
+    assert raw.tolist() == [[FREE, OCCUPIED, OCCUPIED, OCCUPIED, UNKNOWN, UNKNOWN]]
+
+
+def test_raw_mode_is_free_only_at_occupancy_0_as_map_server_publishes_it(tmp_path):
+    """Raw: the value is the occupancy (ROS wiki: "output x for each pixel"; Nav2: 0 free, 100
+    occupied, 101 and above unknown); free_thresh 0.196 plays no part, so 1 to 19 % (free under a
+    threshold) is occupied. negate flips the value first (255 - x). Colour: the channels' integer
+    mean, so (1, 0, 0) is 0 (free) and (2, 1, 0) is 1 (occupied)."""
+    x = [[0, 1, 19, 20, 99, 100, 101, 254, 255]]
+    want = [[FREE, OCCUPIED, OCCUPIED, OCCUPIED, OCCUPIED, OCCUPIED, UNKNOWN, UNKNOWN, UNKNOWN]]
+    assert ros_pixel_classes(read_ros_yaml(write_ros(tmp_path, x, mode="raw"))).tolist() == want
+    flipped = [[255 - v for v in x[0]]]
+    assert ros_pixel_classes(read_ros_yaml(write_ros(tmp_path, flipped, negate=1, mode="raw", name="n"))).tolist() == want
+    rgb = np.array([[[1, 0, 0], [2, 1, 0], [0, 0, 0]]])
+    assert ros_pixel_classes(read_ros_yaml(write_ros(tmp_path, rgb, mode="raw", name="c"))).tolist() == [
+        [FREE, OCCUPIED, FREE]]
 
 
 def test_colour_pixels_are_the_mean_of_their_channels(tmp_path):
@@ -139,6 +154,9 @@ def test_unreachable_pockets_become_obstacles_unless_kept(tmp_path):
      r"m\.yaml:7: mode must be one of trinary, scale, raw"),
     ("image: gone.pgm\nresolution: 0.1\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.2\nnegate: 0\n",
      r"m\.yaml:1: image 'gone.pgm': no such file"),
+    # A key given twice: refused with its line (PyYAML would silently keep the last, 0.1).
+    ("image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nresolution: 0.1\noccupied_thresh: 0.65\nfree_thresh: 0.2\n"
+     "negate: 0\n", r"m\.yaml:4: key 'resolution' given twice \(first on line 2\)"),
 ])
 def test_malformed_ros_yaml_names_file_and_line(tmp_path, text, fragment):
     Image.fromarray(np.full((2, 2), 255, np.uint8)).save(tmp_path / "m.pgm")
