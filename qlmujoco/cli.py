@@ -24,6 +24,7 @@ import os
 import shlex
 import signal
 import sys
+import threading
 import time
 from pathlib import Path as FilePath
 from typing import IO, Callable, Iterator, NoReturn, Sequence
@@ -154,16 +155,42 @@ def is_interrupt(exc: BaseException) -> bool:
 
 @contextlib.contextmanager
 def interruptible(kept: Callable[[], str]) -> Iterator[None]:
-    """On Ctrl-C inside the block: print ``interrupted: <kept()>`` on stderr and exit with
-    status 130, without a traceback. ``kept`` says what is on disk."""
+    """On Ctrl-C inside the block: stop the worker pools (`store.stop_pools`), print
+    ``interrupted: <kept()>`` on stderr and exit with status 130, without a traceback. ``kept``
+    says what is on disk. From the first SIGINT on, later ones are ignored (`_first_sigint`)."""
+    previous = _set_sigint(_first_sigint)
     try:
         yield
     except BaseException as exc:
         if not is_interrupt(exc):
+            _set_sigint(previous)
             raise
+        # SIGINT stays ignored from here to the exit: a second Ctrl-C must not cut the cleanup short,
+        # nor turn the exit status 130 into death by SIGINT.
+        _set_sigint(signal.SIG_IGN)
+        from .store import stop_pools
+
+        stop_pools()  # the workers go first: their jobs are lost anyway, and they must not outlive us
         _close_progress_bars()
         say(f"interrupted: {kept()}")
         raise SystemExit(INTERRUPTED_STATUS) from None
+    _set_sigint(previous)
+
+
+def _first_sigint(signum, frame) -> None:
+    """The SIGINT handler inside `interruptible`: the first Ctrl-C raises KeyboardInterrupt, and
+    every later one is ignored (an impatient user, or `timeout` forwarding to a process group),
+    so that the cleanup it starts runs to its end."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def _set_sigint(handler):
+    """Install ``handler`` for SIGINT and return the previous one; None (nothing done) outside
+    the main thread, where Python cannot set handlers."""
+    if handler is None or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, handler)
 
 
 def _close_progress_bars() -> None:
@@ -181,11 +208,11 @@ def sigint_ignored() -> Iterator[None]:
     it (fork or spawn) inherit the ignored signal, so a terminal's Ctrl-C, which reaches every
     process of the group, is handled by the parent alone (which stops the workers) instead of
     printing a traceback from each worker."""
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = _set_sigint(signal.SIG_IGN)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        _set_sigint(previous)
 
 
 # ----------------------------------------------------------------------------------------------

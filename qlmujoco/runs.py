@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import sys
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import Callable, Iterable, Mapping, Sequence
@@ -266,9 +267,10 @@ def run_specs(specs: Sequence[RunSpec], store: str | os.PathLike, *, planning: P
     with open_store(store) as save:
         if progress:
             progress(0, len(tasks))
-        for n, (i, sim) in enumerate(map_tasks(simulate_task, tasks, backend, jobs, address), 1):
-            for spec, head in groups[task_keys[i]]:
-                done[spec.key] = save({**head, **sim})
-            if progress:
-                progress(n, len(tasks))
+        with closing(map_tasks(simulate_task, tasks, backend, jobs, address)) as sims:
+            for n, (i, sim) in enumerate(sims, 1):  # an exception here stops the workers (closing)
+                for spec, head in groups[task_keys[i]]:
+                    done[spec.key] = save({**head, **sim})
+                if progress:
+                    progress(n, len(tasks))
     return [done[s.key] for s in specs]

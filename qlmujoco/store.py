@@ -36,8 +36,9 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from pathlib import Path as FilePath
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -282,9 +283,20 @@ def backend_session(backend: str, jobs: int | None = None, address: str | None =
             ray.shutdown()
 
 
+_LIVE_POOLS: set = set()
+"""The worker pools of `pool_map` running in this process now (`stop_pools` ends them)."""
+POOL_STOP_TIMEOUT_S = 5.0
+"""How long `stop_pools` waits for a terminated worker before it kills it, s."""
+
+
 def pool_map(fn: Callable, tasks: Sequence, jobs: int | None) -> Iterator[tuple[int, Any]]:
     """Yield ``(index, fn(tasks[index]))`` as jobs finish, on ``jobs`` worker processes (1, or a
-    single task: in this process). ``fn`` must be a module-level function (workers are spawned)."""
+    single task: in this process). ``fn`` must be a module-level function (workers are spawned).
+
+    The workers ignore SIGINT (a terminal's Ctrl-C reaches every process of its group): the
+    parent alone handles it, and any exception or Ctrl-C in the parent, or closing the generator
+    early, terminates the workers at once (`stop_pools`) instead of waiting for their jobs.
+    """
     jobs = check_jobs(jobs)
     if jobs == 1 or len(tasks) <= 1:
         for i, t in enumerate(tasks):
@@ -295,20 +307,49 @@ def pool_map(fn: Callable, tasks: Sequence, jobs: int | None) -> Iterator[tuple[
 
     from .cli import sigint_ignored
 
-    with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=mp.get_context("spawn"))
+    _LIVE_POOLS.add(pool)
+    try:
         with sigint_ignored():  # the workers start here and inherit it: Ctrl-C reaches the parent alone
             futures = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
-        try:
-            for fut in as_completed(futures):
-                try:
-                    result = fut.result()
-                except BrokenProcessPool as exc:
-                    raise RuntimeError(f"a worker process died ({exc}); the jobs that finished before were "
-                                       "kept") from exc
-                yield futures[fut], result
-        finally:
-            for fut in futures:
-                fut.cancel()
+        for fut in as_completed(futures):
+            try:
+                result = fut.result()
+            except BrokenProcessPool as exc:
+                raise RuntimeError(f"a worker process died ({exc}); the jobs that finished before were "
+                                   "kept") from exc
+            yield futures[fut], result
+    except BaseException:  # Ctrl-C, an error, or the consumer stopped early (GeneratorExit)
+        _stop_pool(pool)
+        raise
+    _LIVE_POOLS.discard(pool)
+    pool.shutdown(wait=True)
+
+
+def stop_pools() -> None:
+    """Terminate the workers of every pool `pool_map` runs in this process, and wait for them
+    (`POOL_STOP_TIMEOUT_S`, then kill): what Ctrl-C does (`qlmujoco.cli.interruptible`), so that
+    no worker outlives its study, however many SIGINTs arrive meanwhile (ignored here)."""
+    for pool in list(_LIVE_POOLS):
+        _stop_pool(pool)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    from .cli import sigint_ignored
+
+    _LIVE_POOLS.discard(pool)
+    with sigint_ignored():
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        for p in processes:
+            if p.is_alive():
+                p.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        deadline = time.monotonic() + POOL_STOP_TIMEOUT_S
+        for p in processes:
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
 
 
 def _ray_map(fn: Callable, tasks: Sequence, jobs: int | None, address: str | None):
@@ -371,9 +412,10 @@ def compute(keys: Sequence[str], tasks: Sequence, fn: Callable[[Any], Mapping], 
     with open_store(store) as save:
         if progress:
             progress(0, len(order))
-        for n, (j, result) in enumerate(map_tasks(fn, [tasks[i] for i in order], backend, jobs, address), 1):
-            key = keys[order[j]]
-            done[key] = save({**result, "key": key})
-            if progress:
-                progress(n, len(order))
+        with closing(map_tasks(fn, [tasks[i] for i in order], backend, jobs, address)) as results:
+            for n, (j, result) in enumerate(results, 1):  # an exception here stops the workers (closing)
+                key = keys[order[j]]
+                done[key] = save({**result, "key": key})
+                if progress:
+                    progress(n, len(order))
     return [done[k] for k in keys]
