@@ -18,9 +18,11 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
+import re
 import shlex
 import signal
 import sys
@@ -42,6 +44,22 @@ MANIFEST = "manifest.json"
 LOCK = ".qlmujoco-run.lock"
 """The lock file of an output folder: a run holds an exclusive `fcntl.flock` on it for its life
 (`claim_folder`), and writes its pid and command into it for the run it refuses."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """The parser of every command: bad arguments give one line on stderr and exit status 2 (no
+    usage block above it, no traceback). A value such as ``-1,3`` (a cell with a negative row) is
+    an argument, not an unknown option, so that the option's own check names what is allowed."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-\d+(,|e)")  # argparse's, and -1,3 / -1e3
+
+    def error(self, message: str):
+        head, _, rest = message.partition(": ")
+        if head.startswith("argument ") and rest.startswith(head[len("argument "):].split("/")[0] + " "):
+            message = rest  # "argument --jobs: --jobs must be ..." says the option once
+        self.exit(BAD_INPUT_STATUS, f"{self.prog}: error: {message} (--help lists the options)\n")
 
 
 def say(message: str) -> None:

@@ -132,8 +132,7 @@ class GridNavEnv(_Env):
                 )
             self._state = int(self._starts[self.np_random.integers(len(self._starts))])
         else:
-            if not isinstance(start, Pose):
-                start = Pose(*start)
+            start = _start_pose(start)
             self._state = self.mdp.start_state(start.row, start.col, start.heading)
         self._steps = 0
         self._ended = "terminated" if self.mdp.terminal[self._state] else None
@@ -158,3 +157,17 @@ class GridNavEnv(_Env):
         truncated = not terminated and self._steps >= self.max_steps
         self._ended = "terminated" if terminated else "truncated" if truncated else None
         return np.int64(self._state), reward, terminated, truncated, self._info(collision)
+
+
+def _start_pose(start) -> Pose:
+    """``options["start"]`` as a `Pose`: ValueError, naming it, unless it is three whole numbers
+    (a Pose, or a sequence of ints; a bool or a float such as 0.5 is refused, not truncated)."""
+    if isinstance(start, Pose):
+        values = (start.row, start.col, start.heading)
+    else:
+        values = tuple(start) if isinstance(start, (tuple, list, np.ndarray)) else None
+    if values is None or len(values) != 3 or not all(
+            isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in values):
+        raise ValueError(f"options['start'] must be (row, col, heading), three whole numbers with heading 0..3, "
+                         f"got {start!r}")
+    return Pose(*(int(v) for v in values))

@@ -301,21 +301,50 @@ def grid_from_pixels(blocked: np.ndarray, resolution: float, cell_size: float, r
     if not cell_size > 0 or not resolution > 0 or not robot_radius >= 0:
         raise ValueError(f"cell size and resolution must be positive and the robot radius non-negative, got "
                          f"{cell_size}, {resolution}, {robot_radius}")
-    inflated = inflate(blocked, robot_radius / resolution)
     k = cell_size / resolution  # pixels per cell
     h, w = blocked.shape
+    check_conversion_size(h, w, resolution, cell_size)
+    inflated = inflate(blocked, robot_radius / resolution)
     rows, cols = int(math.ceil(h / k - 1e-9)), int(math.ceil(w / k - 1e-9))
-    ph, pw = int(math.ceil(rows * k - 1e-9)), int(math.ceil(cols * k - 1e-9))
-    padded = np.ones((ph, pw), dtype=np.int64)  # beyond the image: unknown
-    padded[:h, :w] = inflated
-    prefix = np.zeros((ph + 1, pw + 1), dtype=np.int64)
-    prefix[1:, 1:] = padded.cumsum(0).cumsum(1)
-    r0 = np.floor(np.arange(rows) * k + 1e-9).astype(int)
-    r1 = np.minimum(np.ceil((np.arange(rows) + 1) * k - 1e-9).astype(int), ph)
-    c0 = np.floor(np.arange(cols) * k + 1e-9).astype(int)
-    c1 = np.minimum(np.ceil((np.arange(cols) + 1) * k - 1e-9).astype(int), pw)
+    prefix = np.zeros((h + 1, w + 1), dtype=np.int64)
+    prefix[1:, 1:] = inflated.astype(np.int64).cumsum(0).cumsum(1)
+    r0 = np.floor(np.arange(rows) * k + 1e-9).astype(np.int64)
+    r1 = np.ceil((np.arange(rows) + 1) * k - 1e-9).astype(np.int64)
+    c0 = np.floor(np.arange(cols) * k + 1e-9).astype(np.int64)
+    c1 = np.ceil((np.arange(cols) + 1) * k - 1e-9).astype(np.int64)
+    beyond = (r1 > h)[:, None] | (c1 > w)[None, :]  # a cell reaching past the image: unknown there
+    r1, c1 = np.minimum(r1, h), np.minimum(c1, w)
     count = (prefix[r1][:, c1] - prefix[r0][:, c1] - prefix[r1][:, c0] + prefix[r0][:, c0])
-    return count > 0
+    return (count > 0) | beyond
+
+
+CONVERSION_BYTES_PER_CELL = 48
+"""Peak bytes per converted cell of `grid_from_pixels` (its int64 corner gathers and the result)."""
+
+
+def check_conversion_size(h: int, w: int, resolution: float, cell_size: float,
+                          budget_bytes: float | None = None) -> None:
+    """Refuse, before any allocation, a cell size that makes no grid or too large a one.
+
+    Raises:
+        ValueError: the cell is larger than the map (every cell would reach past it), or the grid
+            would need more than ``budget_bytes`` (default: the MDP's, `mdp.DEFAULT_MEMORY_BUDGET_BYTES`)
+            to convert.
+    """
+    from .mdp import DEFAULT_MEMORY_BUDGET_BYTES
+
+    budget = DEFAULT_MEMORY_BUDGET_BYTES if budget_bytes is None else budget_bytes
+    side = min(h, w) * resolution
+    if cell_size > side + 1e-12:
+        raise ValueError(f"cell size (--cell-size) {cell_size:g} m is larger than the map itself ({w * resolution:g} x "
+                         f"{h * resolution:g} m); at most {side:g} m")
+    k = cell_size / resolution
+    rows, cols = math.ceil(h / k - 1e-9), math.ceil(w / k - 1e-9)
+    need = rows * cols * CONVERSION_BYTES_PER_CELL + (h + 1) * (w + 1) * 24
+    if need > budget:
+        raise ValueError(f"cell size (--cell-size) {cell_size:g} m makes a {rows:,} x {cols:,} grid of the "
+                         f"{w * resolution:g} x {h * resolution:g} m map, about {need / 1e9:.1f} GB to convert, above "
+                         f"the memory budget of {budget / 1e9:.2f} GB; choose a larger cell size")
 
 
 def _read_text(path: FilePath) -> str:
@@ -352,6 +381,9 @@ def import_map(path: str | FilePath, cell_size: float, targets: Sequence[Cell], 
     if not (robot_radius >= 0 and math.isfinite(robot_radius)):
         raise ValueError(f"robot radius must be a non-negative number of metres, got {robot_radius!r}")
     if suffix in ROS_SUFFIXES:
+        if tile_size is not None:
+            raise ValueError(f"{path}: --tile-size (tile_size) applies to MovingAI .map files only; a ROS map's pixel "
+                             "size is its YAML's resolution")
         info = read_ros_yaml(path)
         classes = ros_pixel_classes(info)
         blocked, resolution = classes != FREE, info.resolution

@@ -54,6 +54,9 @@ class LibraryFleetEnv(_Base):
 
     def __init__(self, library: Library | None = None, n_robots: int = 3, n_books: int = 10,
                  max_steps: int = MAX_FLEET_STEPS, rewards: Rewards = Rewards()):
+        for name, value in (("n_robots", n_robots), ("n_books", n_books), ("max_steps", max_steps)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{name} must be a whole number, got {value!r}")
         if n_robots < 1 or n_books < 0 or max_steps < 1:
             raise ValueError(f"need n_robots >= 1, n_books >= 0, max_steps >= 1; got {n_robots}, {n_books}, {max_steps}")
         self.library = library if library is not None else load_library()

@@ -15,7 +15,6 @@ Compiled kernels are loaded (or compiled) before any timing starts.
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import time
@@ -23,6 +22,7 @@ import time
 import numpy as np
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 
 AUTHORS_TRAINING_S = 150.0
 """Training time of one map-1 table in the authors' implementation, s: 150 ± 3 s (the
@@ -73,7 +73,7 @@ def bench_planning(repeats: int = 21) -> None:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog=commands.prog("benchmark"), description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=commands.prog("benchmark"), description=__doc__.splitlines()[0])
     ap.add_argument("--section", nargs="+", default=["training", "planning", "physics", "render"],
                     choices=["training", "planning", "physics", "render"])
     args = ap.parse_args(argv)

@@ -15,7 +15,6 @@ load average is printed beside the times.
 
 from __future__ import annotations
 
-import argparse
 import os
 import string
 import time
@@ -23,6 +22,7 @@ import time
 import numpy as np
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from qlmujoco.fleet.layout import parse_library
 from qlmujoco.grid import MapError
 
@@ -97,7 +97,7 @@ def bench_refusal(side: int = 1000) -> None:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog=commands.prog("benchmark_layout"), description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("benchmark_layout"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--sides", type=int, nargs="+", default=[20, 30, 40, 60], help="floor sides (default 20 30 40 60)")
     ap.add_argument("--baseline-max", type=int, default=30,
                     help="largest side the plain-Python baseline runs on (default 30: about a minute)")

@@ -36,13 +36,13 @@ Run single-threaded (MuJoCo steps on the calling thread; the numpy work is tiny)
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import mujoco
 import numpy as np
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from qlmujoco import Pose, load_map, path_from_actions
 from qlmujoco.control import K_F, VectorFieldController, WaypointController
 from qlmujoco.drive import DriveLoop
@@ -269,7 +269,7 @@ def run(repeats: int = 5, survey_starts: int = 0, gains=(K_F,)) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog=commands.prog("benchmark_physics"), description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=commands.prog("benchmark_physics"), description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="timed runs (default 5)")
     ap.add_argument("--survey", type=int, default=0, metavar="N", help="also survey N random start poses")
     ap.add_argument("--kf", type=float, nargs="+", default=[K_F], help=f"gains for the survey (default {K_F:g})")

@@ -10,9 +10,9 @@ prints the median frames per second of the rendering alone (no video encoding).
 from __future__ import annotations
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from qlmujoco import render  # isort: skip  (sets MUJOCO_GL=egl before mujoco is imported)
 
-import argparse
 import time
 
 import numpy as np
@@ -50,7 +50,7 @@ FLOOR_FPS = 10.0
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog=commands.prog("benchmark_render"), description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=commands.prog("benchmark_render"), description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60, help="frames per camera (default 60)")
     args = ap.parse_args(argv)
     if args.frames < 2:

@@ -17,18 +17,8 @@ import platform
 from pathlib import Path as FilePath
 from typing import Iterator, Sequence
 
-from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse
+from qlmujoco.cli import OneLineParser, OutputError, RunFiles, interruptible, refuse  # noqa: F401 (OneLineParser: here before)
 from qlmujoco.store import BACKENDS, BackendError, StoreError, backend_session
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Bad arguments: one line on stderr and exit status 2 (no usage block, no traceback)."""
-
-    def error(self, message: str):
-        head, _, rest = message.partition(": ")
-        if head.startswith("argument ") and rest.startswith(head[len("argument "):].split("/")[0] + " "):
-            message = rest  # "argument --jobs: --jobs must be ..." says the option once
-        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
 
 
 def count(option: str, low: int = 1, allow_all: bool = False):

@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path as FilePath
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from qlmujoco.files import write_text
 from qlmujoco.grid import MapError, check_name, parse_map
 from qlmujoco.map_import import DEFAULT_ROBOT_RADIUS, import_map
@@ -25,7 +26,7 @@ from .grid_tours import _cell, _non_negative, _positive
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog=commands.prog("convert_map"), description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("convert_map"), description=__doc__.split("\n\n")[0])
     ap.add_argument("source", help="a ROS map_server .yaml (or .yml) file, or a MovingAI .map file")
     ap.add_argument("--cell-size", type=_positive, required=True, metavar="M", help="cell size of the grid, m")
     ap.add_argument("--targets", type=_cell, nargs="+", required=True, metavar="R,C",

@@ -17,12 +17,12 @@ Run: ``python -m experiments.drive_loop_ablation [--starts 8] [--seed 0]``.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 
 import numpy as np
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from .benchmark_physics import random_greedy_tours
 from qlmujoco import load_map
 from qlmujoco.control import VectorFieldController, WaypointController
@@ -71,7 +71,7 @@ def ablation(n_starts: int = 8, seed: int = 0) -> list[dict]:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog=commands.prog("drive_loop_ablation"),
+    ap = OneLineParser(prog=commands.prog("drive_loop_ablation"),
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--starts", type=int, default=8, help="random start poses (default 8)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the start poses and the pose noise (default 0)")

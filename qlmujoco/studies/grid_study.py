@@ -34,7 +34,7 @@ from . import commands
 from qlmujoco import Pose, build_mdp, load_map
 from .grid_sim import SIM_STORE, SIM_SUMMARY_FIELDS, format_sim_table, simulate_sample, summarize_sim
 from .grid_tours import add_import_options, load_study_map, run_tour_study, tabular_refusal
-from qlmujoco.cli import OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
+from qlmujoco.cli import OneLineParser, OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
 from qlmujoco.exact import value_iteration
 from qlmujoco.mdp import MAX_TABULAR_TARGETS, check_mdp_size
@@ -56,7 +56,7 @@ STUDIES = {"lars_map1": ("lars2023", "lars2023"), "lars_map2": ("lars2023", "lar
 
 def parse_args(argv, map_name: str | None, schedule: str | None, reward: str | None) -> argparse.Namespace:
     generic = map_name is None
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog=commands.prog("grid_study" if generic else map_name),
         description=(f"Grid-level planning study on {'a map' if generic else map_name}: Q-learning against "
                      "the greedy Dijkstra, A* and BFS baselines and the exact optimum, laid out like the "

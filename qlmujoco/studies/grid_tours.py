@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path as FilePath
 
@@ -57,9 +58,13 @@ def _positive(text: str) -> float:
 
 
 def _non_negative(text: str) -> float:
-    if text.strip() in ("0", "0.0"):
-        return 0.0
-    return _positive(text)
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of metres, got {text!r}") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a non-negative number of metres (0 allowed), got {text!r}")
+    return value + 0.0  # -0.0 as 0.0
 
 
 def add_import_options(ap: argparse.ArgumentParser) -> None:

@@ -27,11 +27,11 @@ Run: ``python -m experiments.manoeuvres [--cells 4] [--sensitivity]``.
 
 from __future__ import annotations
 
-import argparse
 
 from dataclasses import replace
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from qlmujoco import Pose, parse_map, path_from_actions
 from qlmujoco.control import Gains
 from qlmujoco.drive import PIONEER_DRIVE_LOOP, DriveLoop
@@ -132,7 +132,7 @@ def sensitivity(cells: int = 4) -> list[tuple[str, float, dict]]:
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(prog=commands.prog("manoeuvres"), description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=commands.prog("manoeuvres"), description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=4, help="straight cells around each manoeuvre (default 4)")
     ap.add_argument("--sensitivity", action="store_true",
                     help="also give the turn / cell ratios with each assumed parameter halved and doubled")

@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from . import commands
 from qlmujoco.batch import CONTROLLERS
-from qlmujoco.cli import OutputError, check_output_dir, interruptible, phase, say, warm_up_kernels
+from qlmujoco.cli import OneLineParser, OutputError, check_output_dir, interruptible, phase, say, warm_up_kernels
 from qlmujoco.grid import GridMap, load_map
 from qlmujoco.mdp import MDP, build_mdp, check_mdp_size
 from qlmujoco.path import Pose
@@ -78,7 +78,7 @@ def q_table(mdp: MDP, seed: int, cache_dir: FilePath = CACHE_DIR):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog=commands.prog("render_video"), description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog=commands.prog("render_video"), description=__doc__.splitlines()[0])
     ap.add_argument("--map", default="lars_map1", help="map file or shipped map name (default lars_map1)")
     ap.add_argument("--planner", choices=PLANNER_NAMES, default="ql", help="planner (default ql)")
     ap.add_argument("--start", nargs=3, type=int, default=[0, 0, 0], metavar=("ROW", "COL", "HEADING"),

@@ -37,7 +37,6 @@ generic section (tables of its lists of records), which comes last.
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import math
@@ -49,7 +48,7 @@ from pathlib import Path as FilePath
 from typing import Callable
 
 from . import commands
-from qlmujoco.cli import say
+from qlmujoco.cli import OneLineParser, say
 from qlmujoco.files import write_text
 from qlmujoco.report import PUBLISHED, _pm, length_as_published
 
@@ -786,7 +785,7 @@ def build_report(results: FilePath) -> str:
     failed_files = {line.split(": skipped", 1)[0] for line in skipped}
     names = [run.name for _, run in runs if str(run.folder / "summary.json") not in failed_files]
     out = ["# qlmujoco: every result in one report", "",
-           f"Built by `python -m experiments.report --results {results}` at {now} from "
+           f"Built by `{commands.prog('report')} --results {results}` at {now} from "
            f"{len(names)} summaries: {', '.join(names) or 'none'}.", "",
            f"Report machine: {machine()}.", ""]
     if skipped:
@@ -843,9 +842,12 @@ def check_writable(results: FilePath) -> None:
 
 
 def main(argv=None) -> FilePath:
-    ap = argparse.ArgumentParser(prog=commands.prog("report"), description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("report"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=FilePath, default=FilePath("results"), help="folder of experiment folders")
     args = ap.parse_args(argv)
+    if args.results.exists() and not args.results.is_dir():
+        ap.error(f"--results {args.results}: is a file, not a folder (give the folder that holds the experiments' "
+                 "folders, e.g. results)")
     if not args.results.is_dir():
         ap.error(f"--results {args.results}: no such folder")
     try:

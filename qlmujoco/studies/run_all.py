@@ -22,6 +22,7 @@ import time
 from pathlib import Path as FilePath
 
 from . import commands
+from qlmujoco.cli import OneLineParser
 from qlmujoco.files import write_text
 
 from .report import read_timings
@@ -30,7 +31,7 @@ EXPERIMENTS = ("lars_map1", "lars_map2", "cba_library", "energy_study", "speed_s
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog=commands.prog("all"), description=__doc__.split("\n\n")[0])
+    ap = OneLineParser(prog=commands.prog("all"), description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=FilePath, default=FilePath("results"), help="output folder (default results/)")
     ap.add_argument("--only", nargs="+", choices=EXPERIMENTS, default=list(EXPERIMENTS), metavar="NAME",
                     help=f"experiments to run, from {' '.join(EXPERIMENTS)} (default: all)")
