@@ -122,8 +122,10 @@ def read_store(path: str | os.PathLike, required: Sequence[str] = (), *,
             else:
                 out[record["key"]] = record
     if bad:
-        (report or _say)(f"{path}: {len(bad)} stored record{'s' if len(bad) > 1 else ''} cannot be used and "
-                         f"will be computed again ({'; '.join(bad[:3])}{'; ...' if len(bad) > 3 else ''})")
+        (report or _say)(f"{path}: {len(bad)} stored line{'s' if len(bad) > 1 else ''} cannot be used and "
+                         f"{'are' if len(bad) > 1 else 'is'} left out; a record this run needs that is not "
+                         f"intact elsewhere in the store is computed again "
+                         f"({'; '.join(bad[:3])}{'; ...' if len(bad) > 3 else ''})")
     return out
 
 
@@ -370,7 +372,7 @@ def map_tasks(fn: Callable, tasks: Sequence, backend: str = "process", jobs: int
     `backend_session` the Ray connection is reused)."""
     check_backend(backend, address)
     if not tasks:
-        return iter(())
+        return (x for x in ())  # a generator, so that callers may close() it
     if backend == "ray":
         return _ray_map(fn, tasks, jobs, address)
     return pool_map(fn, tasks, jobs)

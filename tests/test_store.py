@@ -53,13 +53,26 @@ def test_resume_recomputes_exactly_the_records_that_are_not_intact(tmp_path, cap
     assert recomputed == 5
     assert json.dumps(resumed) == json.dumps(fresh)
     err = capsys.readouterr().err
-    assert f"{path}: 6 stored records cannot be used and will be computed again" in err
+    assert f"{path}: 6 stored lines cannot be used and are left out; a record this run needs that is not intact " in err
     assert "line 1: its content does not match its digest" in err and "line 2: its content does not match" in err
     assert "line 3: not a JSON object but a list" in err
     # Every line of the store is intact again, and resuming now computes nothing.
     assert len(read_store(path)) == 8
     _, again = run(tmp_path, list(range(8)), resume=True)
     assert again == 0
+
+
+def test_garbage_lines_beside_intact_records_are_reported_without_promising_work(tmp_path, capsys):
+    """Issue 26: garbage lines said "will be computed again", then the resume said "0 to compute"."""
+    path = tmp_path / "s.jsonl"
+    run(tmp_path, [1, 2])
+    with open(path, "a") as f:
+        f.write("}{ garbage\nmore garbage\n")
+    capsys.readouterr()
+    _, recomputed = run(tmp_path, [1, 2], resume=True)
+    err = capsys.readouterr().err
+    assert recomputed == 0
+    assert "2 stored lines cannot be used and are left out" in err and "will be computed again" not in err
 
 
 def test_a_record_missing_a_required_field_is_not_used(tmp_path, capsys):
