@@ -165,4 +165,4 @@ def test_a_stored_run_whose_energy_was_changed_is_simulated_again(tmp_path, caps
     store.write_text("".join(lines))
     again, simulated = run(todo, store, jobs=1, resume=True)
     assert simulated == 1 and again == fresh
-    assert "1 stored record cannot be used" in capsys.readouterr().err
+    assert "1 stored line cannot be used" in capsys.readouterr().err
