@@ -40,6 +40,7 @@ from qlmujoco.exact import value_iteration
 from qlmujoco.mdp import MAX_TABULAR_TARGETS, check_mdp_size
 from qlmujoco.planners import DISPLAY_NAMES, PLANNER_NAMES, plan_ql, planners_for
 from qlmujoco.qlearning import SCHEDULES, QLearningConfig, save_table, train
+from qlmujoco.store import StoreError
 from qlmujoco.report import (PUBLISHED, format_table, plot_paths, plot_training_curve, study_note, write_csv,
                              write_json)
 
@@ -74,8 +75,9 @@ def parse_args(argv, map_name: str | None, schedule: str | None, reward: str | N
     ap.add_argument("--first-seed", type=int, default=0, help="seed of the first table; table i uses first_seed + i")
     ap.add_argument("--episodes", type=int, default=None, help="override the schedule's episode budget")
     ap.add_argument("--repeats", type=int, default=5, help="planning-time repeats per start pose (median)")
-    ap.add_argument("--plot-start", type=int, nargs=3, default=(0, 0, 0), metavar=("ROW", "COL", "HEADING"),
-                    help="start pose drawn in paths.png (default 0 0 0)")
+    ap.add_argument("--plot-start", type=int, nargs=3, default=None, metavar=("ROW", "COL", "HEADING"),
+                    help="start pose drawn in paths.png (default: 0 0 0 where that cell is free, else the first "
+                    "target's cell, heading 0)")
     ap.add_argument("--out", type=FilePath, default=None,
                     help="output folder (default results/<map>); a rerun replaces the previous run's files")
     sim = ap.add_argument_group("physical execution in MuJoCo")
@@ -133,9 +135,14 @@ def main(argv=None, map_name: str | None = None, schedule: str = "lars2023", rew
     """
     args = parse_args(argv, map_name, schedule, reward)
     grid_map = getattr(args, "grid_map", None) or load_map(args.map)
-    plot_start = Pose(*args.plot_start)
-    if not grid_map.is_free(plot_start.cell) or plot_start.heading not in range(4):
-        refuse(f"--plot-start {tuple(args.plot_start)}: not a free cell with heading 0..3 on {grid_map.name}")
+    if args.plot_start is None:
+        plot_start = default_plot_start(grid_map)
+    else:
+        plot_start = Pose(*args.plot_start)
+        if not grid_map.is_free(plot_start.cell) or plot_start.heading not in range(4):
+            refuse(f"--plot-start {' '.join(map(str, args.plot_start))}: not a free cell with heading 0..3 on "
+                   f"{grid_map.name} (a free cell of its {grid_map.rows} x {grid_map.cols} grid, e.g. "
+                   f"{' '.join(map(str, default_plot_start(grid_map).cell))} 0)")
     try:
         # --resume builds on the simulated runs stored by the previous run: they stay, and are this run's.
         files = RunFiles.start(args.out, keep=[SIM_STORE] if args.resume else [])
@@ -143,14 +150,28 @@ def main(argv=None, map_name: str | None = None, schedule: str = "lars2023", rew
         refuse(str(exc))
     left_out = tabular_refusal(grid_map)
     with interruptible(files.describe):
-        if left_out:
-            summary, failed = run_tour_study(args, grid_map, plot_start, files, left_out)
-        else:
-            summary, failed = run_study(args, grid_map, plot_start, files)
+        try:
+            if left_out:
+                summary, failed = run_tour_study(args, grid_map, plot_start, files, left_out)
+            else:
+                summary, failed = run_study(args, grid_map, plot_start, files)
+        except StoreError as exc:  # the check at completion (store.keep_only) found lost records
+            raise SystemExit(f"error: {exc}") from None
         files.finish()
     if failed:
         raise SystemExit(f"error: {' and '.join(failed)} failed (above); every other output is in {args.out}/")
     return summary
+
+
+def default_plot_start(grid_map) -> Pose:
+    """The pose paths.png starts from when ``--plot-start`` is not given: cell (0, 0) heading 0
+    where that cell is free (the shipped maps' figures), else the first target's cell (an
+    imported map's corner is usually its wall), else the first free cell in row-major order."""
+    if grid_map.is_free((0, 0)):
+        return Pose(0, 0, 0)
+    if grid_map.targets:
+        return Pose(*grid_map.targets[0], 0)
+    return Pose(*grid_map.free_cells[0], 0)
 
 
 def train_tables(mdp, config: QLearningConfig, seeds: list[int], out: FilePath, files: RunFiles):
