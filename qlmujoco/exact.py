@@ -9,7 +9,8 @@ travelling-salesman solver), solved exactly because the product graph is small (
 a 16 x 10 map with 4 targets).
 
 `optimal_costs` gives the same minimum for every state at once: one Dijkstra pass backwards from
-the terminal states over the reversed state graph (every start of a study in one pass).
+the terminal states over the reversed state graph (every start of a study in one pass), and
+`optimal_actions_from_costs` plans from any start by following that cost-to-go forward.
 
 `value_iteration` computes the optimal discounted Q-function of the same tables, the fixed point
 Q-learning converges to.
@@ -148,6 +149,68 @@ def optimal_costs(mdp: MDP) -> np.ndarray:
         raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
     return _optimal_costs(mdp.next_state, mdp.collision, mdp.terminal, mdp.weights.forward_cost,
                           mdp.weights.turn_cost)
+
+
+@numba.njit(cache=True)
+def _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost, actions):
+    """Follow ``cost_to_go`` from ``s0`` to a terminal state; returns the number of steps and
+    writes the actions into ``actions`` when it is long enough (a first call with an empty array
+    counts them). ValueError when a step does not lower the cost-to-go by its cost."""
+    n, n_actions = next_state.shape
+    steps = 0
+    s = s0
+    while not terminal[s]:
+        best, best_a = np.inf, -1
+        for a in range(n_actions):
+            if collision[s, a]:
+                continue
+            d = (forward_cost if a == 0 else turn_cost) + cost_to_go[next_state[s, a]]
+            if d < best:
+                best, best_a = d, a
+        if best_a < 0 or not best <= cost_to_go[s] * (1.0 + 1e-12) or steps > n:
+            raise ValueError("optimal_actions_from_costs: the cost-to-go is not this MDP's")
+        if steps < actions.shape[0]:
+            actions[steps] = best_a
+        s = next_state[s, best_a]
+        steps += 1
+    return steps
+
+
+@numba.njit(cache=True)
+def _follow_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost):
+    """The actions from ``s0`` along ``cost_to_go`` (`_optimal_costs`): in each state the
+    non-colliding action whose cost plus its next state's cost-to-go is least (the first such
+    action on a tie), until a terminal state. Every step lowers the cost-to-go by the step's cost
+    (it is the minimum of exactly these sums), so the walk ends, and its cost is ``cost_to_go[s0]``.
+    Empty when ``s0`` reaches no terminal state; ValueError when ``s0`` lies outside the tables."""
+    n = next_state.shape[0]
+    if not 0 <= s0 < n:
+        raise ValueError("optimal_actions_from_costs: start state outside the MDP's tables")
+    if not np.isfinite(cost_to_go[s0]):
+        return np.empty(0, dtype=np.int8)
+    steps = _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost,
+                        np.empty(0, dtype=np.int8))
+    actions = np.empty(steps, dtype=np.int8)
+    _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost, actions)
+    return actions
+
+
+def optimal_actions_from_costs(mdp: MDP, cost_to_go: np.ndarray, s0: int) -> tuple[np.ndarray, float]:
+    """`optimal_actions` from the one backward pass of `optimal_costs`: the minimum-cost actions
+    from ``s0``, found by following the cost-to-go forward (a walk of the path's length, not a
+    Dijkstra search per start). The cost equals ``optimal_actions(mdp, s0)[1]``; on equal-cost
+    paths the actions may differ from that search's.
+
+    Returns:
+        (actions int8 (n,), cost); cost is inf and actions empty when no path visits every target.
+    """
+    if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
+        raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
+    if cost_to_go.shape != (mdp.n_states,):
+        raise ValueError(f"cost_to_go must have one value per state ({mdp.n_states}), got shape {cost_to_go.shape}")
+    actions = _follow_costs(mdp.next_state, mdp.collision, mdp.terminal, cost_to_go, int(s0),
+                            mdp.weights.forward_cost, mdp.weights.turn_cost)
+    return actions, float(cost_to_go[int(s0)])
 
 
 def value_iteration(mdp: MDP, gamma: float = 0.99, tol: float = 1e-9, max_iterations: int = 100_000) -> np.ndarray:

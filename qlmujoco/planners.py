@@ -22,7 +22,7 @@ from typing import Callable
 import numba
 import numpy as np
 
-from .exact import optimal_actions
+from .exact import optimal_actions, optimal_actions_from_costs
 from .grid import GridMap
 from .mdp import MDP, N_HEADINGS
 from .path import Path, Pose
@@ -194,13 +194,18 @@ def plan_greedy(grid_map: GridMap, start: Pose, search: str = "dijkstra") -> Pat
     return Path(search, start, actions, poses, (1 << grid_map.n_targets) - 1, 0, None)
 
 
-def plan_optimal(mdp: MDP, start: Pose) -> Path:
-    """The minimum-cost path from ``start`` under the MDP's reward weights."""
+def plan_optimal(mdp: MDP, start: Pose, cost_to_go: np.ndarray | None = None) -> Path:
+    """The minimum-cost path from ``start`` under the MDP's reward weights: a Dijkstra search from
+    ``start``, or, given ``cost_to_go`` (`exact.optimal_costs`, one backward pass for every start),
+    a walk along it (`exact.optimal_actions_from_costs`; the same cost)."""
     reason = _cut_off(mdp.grid_map, start)
     if reason:
         return _failed("optimal", start, reason)
     s0 = mdp.start_state(start.row, start.col, start.heading)
-    actions, cost = optimal_actions(mdp, s0)
+    if cost_to_go is None:
+        actions, cost = optimal_actions(mdp, s0)
+    else:
+        actions, cost = optimal_actions_from_costs(mdp, cost_to_go, s0)
     if not np.isfinite(cost):
         return _failed("optimal", start, "no path visits every target")
     states = np.empty(len(actions) + 1, dtype=np.int64)
@@ -210,14 +215,16 @@ def plan_optimal(mdp: MDP, start: Pose) -> Path:
     return _path_from_states(mdp, "optimal", start, actions, states, 0, None)
 
 
-def planners_for(mdp: MDP, q: np.ndarray | None = None, max_steps: int = 200) -> dict[str, Planner]:
+def planners_for(mdp: MDP, q: np.ndarray | None = None, max_steps: int = 200,
+                 cost_to_go: np.ndarray | None = None) -> dict[str, Planner]:
     """Every planner prepared for ``mdp`` (``ql`` only when a Q-table ``q`` is given), keyed by
-    name in `PLANNER_NAMES` order."""
+    name in `PLANNER_NAMES` order. ``optimal`` plans from ``cost_to_go`` where given (`plan_optimal`:
+    a study planning from many starts computes `exact.optimal_costs` once), else by a search per start."""
     out: dict[str, Planner] = {}
     if q is not None:
         check_q_shape(mdp, q)
         out["ql"] = lambda start: plan_ql(mdp, q, start, max_steps)
     for search in ("dijkstra", "astar", "bfs"):
         out[search] = lambda start, search=search: plan_greedy(mdp.grid_map, start, search)
-    out["optimal"] = lambda start: plan_optimal(mdp, start)
+    out["optimal"] = lambda start: plan_optimal(mdp, start, cost_to_go)
     return out

@@ -153,6 +153,7 @@ class Planning:
         self.mdps: dict = {}
         self.tables: dict = {}
         self.tours: dict = {}
+        self.costs: dict = {}
 
     def grid_map(self, spec: RunSpec) -> GridMap:
         if spec.map_name not in self.maps:
@@ -193,8 +194,13 @@ class Planning:
         if spec.planner == "ql":
             max_steps = QLearningConfig.preset(spec.schedule).max_steps
             return plan_ql(self.mdp(spec), self.table(spec), spec.pose, max_steps)
-        if spec.planner in ("optimal", "energy"):
-            return plan_optimal(self.mdp(spec), spec.pose)
+        if spec.planner in ("optimal", "energy"):  # one backward pass per MDP, then a walk per start
+            from .exact import optimal_costs
+
+            key = (spec.map_hash, spec.weights)
+            if key not in self.costs:
+                self.costs[key] = optimal_costs(self.mdp(spec))
+            return plan_optimal(self.mdp(spec), spec.pose, self.costs[key])
         if spec.planner == "tour":
             from .tour import prepare_tour
 

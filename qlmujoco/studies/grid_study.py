@@ -36,7 +36,7 @@ from .grid_sim import SIM_STORE, SIM_SUMMARY_FIELDS, format_sim_table, simulate_
 from .grid_tours import add_import_options, load_study_map, run_tour_study, tabular_refusal
 from qlmujoco.cli import OneLineParser, OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
-from qlmujoco.exact import value_iteration
+from qlmujoco.exact import optimal_costs, value_iteration
 from qlmujoco.mdp import MAX_TABULAR_TARGETS, check_mdp_size
 from qlmujoco.planners import DISPLAY_NAMES, PLANNER_NAMES, plan_ql, planners_for
 from qlmujoco.qlearning import SCHEDULES, QLearningConfig, save_table, train
@@ -195,11 +195,18 @@ def train_tables(mdp, config: QLearningConfig, seeds: list[int], out: FilePath, 
     return tables, train_s
 
 
-def evaluate_all(mdp, tables, config: QLearningConfig, starts, repeats: int) -> list[dict]:
-    """Every baseline, the optimum and every Q-table from every start pose: the per-start rows."""
+def evaluate_all(mdp, tables, config: QLearningConfig, starts, repeats: int, timings: dict | None = None) -> list[dict]:
+    """Every baseline, the optimum and every Q-table from every start pose: the per-start rows.
+    The optimum plans every start from one backward pass (`exact.optimal_costs`), whose seconds go
+    to ``timings["optimal_cost_to_go_s"]``."""
     grid_map = mdp.grid_map
     rows = []
-    planners = planners_for(mdp)
+    with phase(f"the exact optimum's cost-to-go: one backward pass over {mdp.n_states:,} states, for every start"):
+        t0 = time.perf_counter()
+        cost_to_go = optimal_costs(mdp)
+        if timings is not None:
+            timings["optimal_cost_to_go_s"] = time.perf_counter() - t0
+    planners = planners_for(mdp, cost_to_go=cost_to_go)
     baselines = ("dijkstra", "astar", "bfs", "optimal")
     with tqdm(total=len(baselines) + len(tables), desc=f"evaluating from {len(starts)} start poses",
               unit="planner", file=sys.stderr) as bar:
@@ -277,7 +284,8 @@ def study_meta(args, grid_map, mdp, config, tables, train_s, compile_s, n_starts
         "ql_seeds_converged_at_first_check": sum(1 for t in tables if t.checks and t.checks[0][1] == 0),
         "discounted_optimum_gap": vi_gap,
         "planning_time": f"median of {args.repeats} calls per start pose; MDP tables, Q-table loading and "
-        "kernel compilation excluded",
+        "kernel compilation excluded; the optimum's is the walk along its cost-to-go, computed once for every "
+        "start (optimal_cost_to_go_s)",
         "path_length_cells_m": "path_length_m + one cell: the cells of the path including the start, as the "
         "published baseline rows count length",
     }
@@ -299,7 +307,8 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
     # 1. Train.
     tables, train_s = train_tables(mdp, config, seeds, out, files)
     # 2. Evaluate every planner from every start pose; the per-start rows go to disk first.
-    rows = evaluate_all(mdp, tables, config, starts, args.repeats)
+    timings: dict = {}
+    rows = evaluate_all(mdp, tables, config, starts, args.repeats, timings)
     files.add(write_csv(out / "per_start.csv", rows, PER_START_FIELDS))
     # The exact discounted optimum: how much of QL's gap the discount factor alone explains.
     with phase(f"value iteration (the exact gamma={config.gamma} optimum) and its greedy paths"):
@@ -312,6 +321,7 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
         summary = summarize_planners(rows, map_name, grid_map.cell_size)
         meta = study_meta(args, grid_map, mdp, config, tables, train_s, compile_s, len(starts),
                           optimality_gap(rows + vi_rows, "vi_greedy"))
+        meta["optimal_cost_to_go_s"] = timings.get("optimal_cost_to_go_s")
     except Exception as exc:
         say(f"error: could not summarise the results: {type(exc).__name__}: {exc}; the tables and "
             "per_start.csv are kept")
