@@ -101,7 +101,7 @@ def _simulate(grid_map: GridMap, path: Path, controller: str, params: Mapping[st
         "success": bool(res.success),
         "failure": res.failure or "",
         "crashed": False,
-        "time_s": res.time,
+        "time_s": round(res.time, 9),  # MuJoCo sums its steps: 246.79999999992052 is 246.8 s
         "distance_m": res.distance,
         "effort_rad": res.effort,
         "mechanical_energy_j": res.mechanical_energy,

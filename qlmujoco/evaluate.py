@@ -8,7 +8,7 @@ for one start pose, measured with `time.perf_counter_ns`. It covers the planner 
 from __future__ import annotations
 
 import time
-from typing import Iterable
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -50,8 +50,10 @@ def evaluate_planner(
     weights: RewardWeights,
     repeats: int = 5,
     seed: int | None = None,
+    progress: Callable[[], None] | None = None,
 ) -> tuple[list[dict], list[Path]]:
-    """Plan from every start; returns (one row per start with `PER_START_FIELDS`, the paths)."""
+    """Plan from every start; returns (one row per start with `PER_START_FIELDS`, the paths).
+    ``progress`` is called after each start (a progress bar's update)."""
     starts = list(starts)
     if not starts:
         raise ValueError(f"evaluate_planner({name!r}): no start poses")
@@ -79,6 +81,8 @@ def evaluate_planner(
             }
         )
         paths.append(path)
+        if progress is not None:
+            progress()
     return rows, paths
 
 

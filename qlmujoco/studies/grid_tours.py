@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path as FilePath
+
+from tqdm import tqdm
 
 from qlmujoco.cli import RunFiles, phase, say, warm_up_kernels
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
@@ -132,8 +135,9 @@ def run_tour_study(args, grid_map, plot_start: Pose, files: RunFiles, why: str) 
     rows = []
     for name, plan in planners.items():
         repeats = 1 if (name == "tour" and method == "routing") else args.repeats
-        with phase(f"{DISPLAY_NAMES.get(name, name)} from {len(starts)} start poses ({repeats} call{'s' if repeats > 1 else ''} each)"):
-            rows += evaluate_planner(name, plan, starts, grid_map, weights, repeats)[0]
+        with tqdm(total=len(starts), desc=f"{DISPLAY_NAMES.get(name, name)} from {len(starts)} start poses "
+                  f"({repeats} call{'s' if repeats > 1 else ''} each)", unit="start", file=sys.stderr) as bar:
+            rows += evaluate_planner(name, plan, starts, grid_map, weights, repeats, progress=lambda: bar.update(1))[0]
     files.add(write_csv(out / "per_start.csv", rows, PER_START_FIELDS))
     summary = []
     for name in planners:
