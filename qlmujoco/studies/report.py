@@ -48,7 +48,7 @@ from pathlib import Path as FilePath
 from typing import Callable
 
 from . import commands
-from qlmujoco.cli import OneLineParser, say
+from qlmujoco.cli import OneLineParser, refuse, say
 from qlmujoco.files import write_text
 from qlmujoco.report import PUBLISHED, _pm, length_as_published
 
@@ -855,9 +855,9 @@ def main(argv=None) -> FilePath:
         text = build_report(args.results)
         path = write_text(args.results / "REPORT.md", text)
     except ReportError as exc:
-        ap.error(str(exc))
+        refuse(str(exc))
     except OSError as exc:
-        ap.error(f"--results {args.results}: cannot write REPORT.md ({exc.strerror or exc})")
+        refuse(f"--results {args.results}: cannot write REPORT.md ({exc.strerror or exc})")
     print(f"wrote {path}")
     return path
 
