@@ -183,16 +183,52 @@ def interruptible(kept: Callable[[], str]) -> Iterator[None]:
         if not is_interrupt(exc):
             _set_sigint(previous)
             raise
-        # SIGINT stays ignored from here to the exit: a second Ctrl-C must not cut the cleanup short,
-        # nor turn the exit status 130 into death by SIGINT.
+        # SIGINT stays ignored through the cleanup and the exit: a second Ctrl-C must not cut the
+        # cleanup short, nor turn the exit status 130 into death by SIGINT.
         _set_sigint(signal.SIG_IGN)
         from .store import stop_pools
 
         stop_pools()  # the workers go first: their jobs are lost anyway, and they must not outlive us
         _close_progress_bars()
         say(f"interrupted: {kept()}")
+        _set_sigint(_grace(previous, time.monotonic() + SIGINT_GRACE_S))
+        _ignore_sigint_at_exit()
         raise SystemExit(INTERRUPTED_STATUS) from None
     _set_sigint(previous)
+
+
+SIGINT_GRACE_S = 3.0
+"""After an interrupted command has said what it kept: how long further SIGINTs stay ignored, s
+(the interpreter's exit; later, in a caller that went on, Ctrl-C works as before)."""
+
+
+def _ignore_sigint_at_exit() -> None:
+    """Ignore SIGINT once the interpreter starts its exit (an `atexit` hook, registered once):
+    Python resets its own handlers to the default on finalisation, where one more SIGINT would
+    kill the process and turn status 130 into death by the signal."""
+    global _EXIT_HOOK
+    if not _EXIT_HOOK:
+        import atexit
+
+        atexit.register(lambda: _set_sigint(signal.SIG_IGN))
+        _EXIT_HOOK = True
+
+
+_EXIT_HOOK = False
+
+
+def _grace(previous, until: float):
+    """A SIGINT handler that ignores the signal until ``until`` (`time.monotonic`), then acts as
+    ``previous`` did (a KeyboardInterrupt for Python's default)."""
+
+    def handler(signum, frame):
+        if time.monotonic() < until or previous == signal.SIG_IGN:
+            return
+        if callable(previous):
+            return previous(signum, frame)
+        raise KeyboardInterrupt
+
+    return handler if previous is not None else None
 
 
 def _first_sigint(signum, frame) -> None:

@@ -120,3 +120,26 @@ def test_scaling_study_interrupted_twice_through_its_group_exits_130_with_its_in
     assert manifest["complete"] is False and not (out / "summary.json").exists()
     for line in (out / "instances.jsonl").read_text().splitlines() if (out / "instances.jsonl").exists() else []:
         assert json.loads(line)["digest"]  # whatever finished is whole
+
+
+def test_after_an_interrupt_in_process_ctrl_c_works_again_once_the_grace_has_passed(monkeypatch, capsys):
+    """A caller that goes on after the SystemExit (a notebook) gets Ctrl-C back: ignored for
+    SIGINT_GRACE_S (the interpreter's exit in a command), then a KeyboardInterrupt again."""
+    from qlmujoco import cli
+
+    monkeypatch.setattr(cli, "SIGINT_GRACE_S", 0.3)
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(SystemExit) as exc:
+            with cli.interruptible(lambda: "nothing"):
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(1)  # the handler raises here
+        assert exc.value.code == 130 and "interrupted: nothing" in capsys.readouterr().err
+        os.kill(os.getpid(), signal.SIGINT)  # within the grace: ignored
+        time.sleep(0.05)
+        time.sleep(0.4)
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+    finally:
+        signal.signal(signal.SIGINT, before)
