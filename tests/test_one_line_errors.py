@@ -153,3 +153,15 @@ def test_library_fleet_env_refuses_a_fleet_size_that_is_not_a_whole_number(n_rob
 
     with pytest.raises(ValueError, match="n_robots must be a whole number"):
         LibraryFleetEnv(n_robots=n_robots)
+
+
+def test_one_stray_file_is_one_file(tmp_path, capsys):
+    from qlmujoco.cli import RunFiles
+
+    (tmp_path / "mine.txt").write_text("x")
+    RunFiles.start(tmp_path, ["t"]).finish()
+    assert "holds 1 file that no manifest lists" in capsys.readouterr().err
+    (tmp_path / "two.txt").write_text("y")
+    RunFiles.start(tmp_path, ["t"]).finish()
+    assert "holds 2 files that no manifest lists" in capsys.readouterr().err
+
