@@ -18,25 +18,58 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
+import re
+import shlex
 import signal
 import sys
+import threading
 import time
 from pathlib import Path as FilePath
-from typing import Callable, Iterator, NoReturn, Sequence
+from typing import IO, Callable, Iterator, NoReturn, Sequence
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: folders are not locked
+    fcntl = None
 
 INTERRUPTED_STATUS = 130
 """Exit status after SIGINT (128 + 2, the shell's convention)."""
 BAD_INPUT_STATUS = 2
 """Exit status of a command refused for bad input before any work (argparse's)."""
 MANIFEST = "manifest.json"
+LOCK = ".qlmujoco-run.lock"
+"""The lock file of an output folder: a run holds an exclusive `fcntl.flock` on it for its life
+(`claim_folder`), and writes its pid and command into it for the run it refuses."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """The parser of every command: bad arguments give one line on stderr and exit status 2 (no
+    usage block above it, no traceback). A value such as ``-1,3`` (a cell with a negative row) is
+    an argument, not an unknown option, so that the option's own check names what is allowed."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-\d+(,|e)")  # argparse's, and -1,3 / -1e3
+
+    def error(self, message: str):
+        head, _, rest = message.partition(": ")
+        if head.startswith("argument ") and rest.startswith(head[len("argument "):].split("/")[0] + " "):
+            message = rest  # "argument --jobs: --jobs must be ..." says the option once
+        self.exit(BAD_INPUT_STATUS, f"{self.prog}: error: {message} (--help lists the options)\n")
 
 
 def say(message: str) -> None:
     """Print ``message`` to stderr at once (progress goes to stderr, results to stdout)."""
     print(message, file=sys.stderr, flush=True)
+
+
+def count_of(n: int, noun: str) -> str:
+    """``1 file``, ``2 files``: ``n`` and ``noun``, plural (an ``s`` added) unless ``n`` is 1."""
+    return f"{n:,} {noun}{'' if n == 1 else 's'}"
 
 
 def refuse(message: str) -> NoReturn:
@@ -140,16 +173,78 @@ def is_interrupt(exc: BaseException) -> bool:
 
 @contextlib.contextmanager
 def interruptible(kept: Callable[[], str]) -> Iterator[None]:
-    """On Ctrl-C inside the block: print ``interrupted: <kept()>`` on stderr and exit with
-    status 130, without a traceback. ``kept`` says what is on disk."""
+    """On Ctrl-C inside the block: stop the worker pools (`store.stop_pools`), print
+    ``interrupted: <kept()>`` on stderr and exit with status 130, without a traceback. ``kept``
+    says what is on disk. From the first SIGINT on, later ones are ignored (`_first_sigint`)."""
+    previous = _set_sigint(_first_sigint)
     try:
         yield
     except BaseException as exc:
         if not is_interrupt(exc):
+            _set_sigint(previous)
             raise
+        # SIGINT stays ignored through the cleanup and the exit: a second Ctrl-C must not cut the
+        # cleanup short, nor turn the exit status 130 into death by SIGINT.
+        _set_sigint(signal.SIG_IGN)
+        from .store import stop_pools
+
+        stop_pools()  # the workers go first: their jobs are lost anyway, and they must not outlive us
         _close_progress_bars()
         say(f"interrupted: {kept()}")
+        _set_sigint(_grace(previous, time.monotonic() + SIGINT_GRACE_S))
+        _ignore_sigint_at_exit()
         raise SystemExit(INTERRUPTED_STATUS) from None
+    _set_sigint(previous)
+
+
+SIGINT_GRACE_S = 3.0
+"""After an interrupted command has said what it kept: how long further SIGINTs stay ignored, s
+(the interpreter's exit; later, in a caller that went on, Ctrl-C works as before)."""
+
+
+def _ignore_sigint_at_exit() -> None:
+    """Ignore SIGINT once the interpreter starts its exit (an `atexit` hook, registered once):
+    Python resets its own handlers to the default on finalisation, where one more SIGINT would
+    kill the process and turn status 130 into death by the signal."""
+    global _EXIT_HOOK
+    if not _EXIT_HOOK:
+        import atexit
+
+        atexit.register(lambda: _set_sigint(signal.SIG_IGN))
+        _EXIT_HOOK = True
+
+
+_EXIT_HOOK = False
+
+
+def _grace(previous, until: float):
+    """A SIGINT handler that ignores the signal until ``until`` (`time.monotonic`), then acts as
+    ``previous`` did (a KeyboardInterrupt for Python's default)."""
+
+    def handler(signum, frame):
+        if time.monotonic() < until or previous == signal.SIG_IGN:
+            return
+        if callable(previous):
+            return previous(signum, frame)
+        raise KeyboardInterrupt
+
+    return handler if previous is not None else None
+
+
+def _first_sigint(signum, frame) -> None:
+    """The SIGINT handler inside `interruptible`: the first Ctrl-C raises KeyboardInterrupt, and
+    every later one is ignored (an impatient user, or `timeout` forwarding to a process group),
+    so that the cleanup it starts runs to its end."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def _set_sigint(handler):
+    """Install ``handler`` for SIGINT and return the previous one; None (nothing done) outside
+    the main thread, where Python cannot set handlers."""
+    if handler is None or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, handler)
 
 
 def _close_progress_bars() -> None:
@@ -167,11 +262,11 @@ def sigint_ignored() -> Iterator[None]:
     it (fork or spawn) inherit the ignored signal, so a terminal's Ctrl-C, which reaches every
     process of the group, is handled by the parent alone (which stops the workers) instead of
     printing a traceback from each worker."""
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = _set_sigint(signal.SIG_IGN)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        _set_sigint(previous)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -199,6 +294,58 @@ def check_output_dir(out: FilePath, option: str = "--out") -> FilePath:
     except OSError as exc:
         raise OutputError(f"{option} {out}: cannot write there ({exc.strerror or exc})") from None
     return out
+
+
+_HELD: dict[str, IO] = {}
+"""The folders this process holds, by resolved path: their open lock files."""
+
+
+def claim_folder(out: FilePath, command: Sequence[str], option: str = "--out") -> None:
+    """Make this process the one run writing into the folder ``out``: an exclusive, non-blocking
+    `fcntl.flock` on ``out/`` `LOCK`, held until `release_folder` or the process ends (the kernel
+    drops it then, however the process ended: no stale lock). A folder this process already holds
+    is claimed again (a run that an exception ended in the same process, e.g. in a test).
+
+    Raises:
+        OutputError: another process holds the folder; the message names its pid and command.
+    """
+    key = str(FilePath(out).resolve())
+    path = FilePath(out) / LOCK
+    f = _HELD.get(key)
+    while f is None and fcntl is not None:
+        f = open(path, "a+", encoding="utf-8")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "a process that has not yet written its pid"
+            f.close()
+            raise OutputError(f"{option} {out}: another run is writing into it ({holder}); wait for it to end, "
+                              f"or choose another {option}") from None
+        try:  # the file locked is still the folder's (not one a finishing run removed meanwhile)
+            same = os.fstat(f.fileno()).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            _HELD[key] = f
+        else:
+            f.close()
+            f = None
+    if f is not None:
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()}, started {time.strftime('%Y-%m-%d %H:%M:%S')}: {shlex.join(command)}\n")
+        f.flush()
+
+
+def release_folder(out: FilePath) -> None:
+    """Let other runs into ``out`` (`claim_folder`) and remove the lock file, so that a completed
+    run's folder holds what its manifest lists; nothing when this process does not hold it."""
+    f = _HELD.pop(str(FilePath(out).resolve()), None)
+    if f is not None:
+        with contextlib.suppress(FileNotFoundError):
+            (FilePath(out) / LOCK).unlink()  # while still locked: a waiting claim sees a new file
+        f.close()  # closing the file drops the lock
 
 
 class RunFiles:
@@ -238,17 +385,19 @@ class RunFiles:
             OutputError: ``out`` is not a usable folder, or its manifest cannot be read.
         """
         out = check_output_dir(out, option)
+        command = list(sys.argv if command is None else command)
+        claim_folder(out, command, option)  # before anything in the folder is read or touched
         kept = [k for k in keep if (out / k).is_file()]
         superseded = [f for f in previous_run_files(out) if f not in kept]
         if superseded:
-            say(f"the previous run's {len(superseded)} files in {out}/ stay until this run replaces them; "
+            say(f"the previous run's {count_of(len(superseded), 'file')} in {out}/ stay until this run replaces them; "
                 "those it does not write again are removed when it completes")
-        listed = set(kept) | set(superseded) | {MANIFEST}
+        listed = set(kept) | set(superseded) | {MANIFEST, LOCK}
         strays = [p for p in out.rglob("*") if p.is_file() and p.relative_to(out).as_posix() not in listed]
         if strays:
-            say(f"note: {out}/ holds {len(strays)} files that no manifest lists (e.g. "
+            say(f"note: {out}/ holds {count_of(len(strays), 'file')} that no manifest lists (e.g. "
                 f"{strays[0].relative_to(out)}); left as they are")
-        run = cls(out, list(sys.argv if command is None else command))
+        run = cls(out, command)
         run.strays = {p.relative_to(out).as_posix() for p in strays}
         run.files = list(kept)
         run.superseded = superseded
@@ -273,7 +422,7 @@ class RunFiles:
         earlier run left and this one rewrote (written by code that did not call `add`)."""
         for p in sorted(self.out.rglob("*")):
             rel = p.relative_to(self.out).as_posix()
-            if not p.is_file() or rel == MANIFEST or rel in self.strays or rel in self.files or ".tmp" in p.name:
+            if not p.is_file() or rel in (MANIFEST, LOCK) or rel in self.strays or rel in self.files or ".tmp" in p.name:
                 continue
             if rel in self.superseded:
                 if p.stat().st_mtime < self.started_at:
@@ -289,15 +438,17 @@ class RunFiles:
         _remove_files(self.out, self.superseded)
         self.superseded = []
         self._write()
+        release_folder(self.out)
 
     def describe(self) -> str:
         """One line on what the folder holds, e.g. for the interrupt message (after `sync`)."""
         self.sync()
-        earlier = (f"; {len(self.superseded)} files of the previous run stay until a run completes"
+        earlier = (f"; {count_of(len(self.superseded), 'file')} of the previous run "
+                   f"{'stays' if len(self.superseded) == 1 else 'stay'} until a run completes"
                    if self.superseded else "")
         if not self.files:
             return f"nothing finished yet; {self.out}/{MANIFEST} lists no files of this run{earlier}"
-        return (f"kept {len(self.files)} finished files in {self.out}/ ({', '.join(self.files[:4])}"
+        return (f"kept {len(self.files)} finished {'file' if len(self.files) == 1 else 'files'} in {self.out}/ ({', '.join(self.files[:4])}"
                 f"{', ...' if len(self.files) > 4 else ''}), listed in {MANIFEST}{earlier}")
 
     def _write(self) -> None:

@@ -15,8 +15,11 @@ yaw of the lower-left pixel in the map frame), ``occupied_thresh``, ``free_thres
 * ``trinary``: ``p > occupied_thresh`` occupied, ``p < free_thresh`` free, anything else unknown;
 * ``scale``: the same, except that a pixel with any transparency (alpha < 255) is unknown and the
   values in between are graded occupancies, not unknown;
-* ``raw``: ``x`` itself is the occupancy in percent (after ``negate``, which flips ``x`` to
-  ``255 - x``): free when ``x / 100 < free_thresh``, unknown above 100, otherwise occupied.
+* ``raw``: the value itself is the occupancy in percent, the thresholds unused (ROS wiki,
+  "map_server", Value Interpretation: "this mode will output x for each pixel"; Nav2's map_server:
+  0 free, 1 to 100 occupied, 101 and above unknown). The value is the integer mean of the
+  channels, as map_server computes it, flipped to ``255 - x`` by ``negate``: **free exactly where
+  it is 0**, occupied (graded) from 1 to 100, unknown above.
 
 A pixel is **free only where map_server would give it occupancy 0**; occupied, unknown and scale
 mode's graded pixels all block (unknown space is an obstacle: nothing says the robot may drive there).
@@ -100,7 +103,12 @@ def _yaml_fields(path: FilePath, text: str) -> tuple[dict, dict[str, int]]:
         raise MapError(f"{where}: not valid YAML ({getattr(exc, 'problem', None) or exc})") from None
     if not isinstance(data, dict) or node is None:
         raise MapError(f"{path}: not a map_server YAML file (expected key: value lines)")
-    lines = {str(k.value): k.start_mark.line + 1 for k, _ in node.value}
+    lines: dict[str, int] = {}
+    for k, _ in node.value:
+        key, line = str(k.value), k.start_mark.line + 1
+        if key in lines:  # PyYAML keeps the last silently; the package's own map format refuses a repeat
+            raise MapError(f"{path}:{line}: key {key!r} given twice (first on line {lines[key]}); give each key once")
+        lines[key] = line
     return data, lines
 
 
@@ -191,13 +199,19 @@ def ros_pixel_classes(info: RosMapInfo) -> np.ndarray:
     """Each pixel FREE, OCCUPIED or UNKNOWN under map_server's rules (module docstring): uint8 (H, W),
     image row 0 first."""
     x, alpha = _read_image(info)
+    if info.mode == "raw":
+        # map_server's raw value: the channels' integer mean (negated first: 255 - it), published as
+        # the occupancy itself, thresholds unused: 0 free, 1..100 occupied (graded), above 100 unknown.
+        v = np.floor(x + 1e-9)
+        if info.negate:
+            v = 255.0 - v
+        classes = np.full(x.shape, UNKNOWN, dtype=np.uint8)
+        classes[v == 0] = FREE
+        classes[(v >= 1) & (v <= 100)] = OCCUPIED
+        return classes
     if info.negate:
         x = 255.0 - x
     classes = np.full(x.shape, UNKNOWN, dtype=np.uint8)
-    if info.mode == "raw":
-        classes[x / 100.0 < info.free_thresh] = FREE
-        classes[(x / 100.0 >= info.free_thresh) & (x <= 100)] = OCCUPIED
-        return classes
     p = (255.0 - x) / 255.0
     classes[p > info.occupied_thresh] = OCCUPIED
     classes[p < info.free_thresh] = FREE
@@ -290,21 +304,50 @@ def grid_from_pixels(blocked: np.ndarray, resolution: float, cell_size: float, r
     if not cell_size > 0 or not resolution > 0 or not robot_radius >= 0:
         raise ValueError(f"cell size and resolution must be positive and the robot radius non-negative, got "
                          f"{cell_size}, {resolution}, {robot_radius}")
-    inflated = inflate(blocked, robot_radius / resolution)
     k = cell_size / resolution  # pixels per cell
     h, w = blocked.shape
+    check_conversion_size(h, w, resolution, cell_size)
+    inflated = inflate(blocked, robot_radius / resolution)
     rows, cols = int(math.ceil(h / k - 1e-9)), int(math.ceil(w / k - 1e-9))
-    ph, pw = int(math.ceil(rows * k - 1e-9)), int(math.ceil(cols * k - 1e-9))
-    padded = np.ones((ph, pw), dtype=np.int64)  # beyond the image: unknown
-    padded[:h, :w] = inflated
-    prefix = np.zeros((ph + 1, pw + 1), dtype=np.int64)
-    prefix[1:, 1:] = padded.cumsum(0).cumsum(1)
-    r0 = np.floor(np.arange(rows) * k + 1e-9).astype(int)
-    r1 = np.minimum(np.ceil((np.arange(rows) + 1) * k - 1e-9).astype(int), ph)
-    c0 = np.floor(np.arange(cols) * k + 1e-9).astype(int)
-    c1 = np.minimum(np.ceil((np.arange(cols) + 1) * k - 1e-9).astype(int), pw)
+    prefix = np.zeros((h + 1, w + 1), dtype=np.int64)
+    prefix[1:, 1:] = inflated.astype(np.int64).cumsum(0).cumsum(1)
+    r0 = np.floor(np.arange(rows) * k + 1e-9).astype(np.int64)
+    r1 = np.ceil((np.arange(rows) + 1) * k - 1e-9).astype(np.int64)
+    c0 = np.floor(np.arange(cols) * k + 1e-9).astype(np.int64)
+    c1 = np.ceil((np.arange(cols) + 1) * k - 1e-9).astype(np.int64)
+    beyond = (r1 > h)[:, None] | (c1 > w)[None, :]  # a cell reaching past the image: unknown there
+    r1, c1 = np.minimum(r1, h), np.minimum(c1, w)
     count = (prefix[r1][:, c1] - prefix[r0][:, c1] - prefix[r1][:, c0] + prefix[r0][:, c0])
-    return count > 0
+    return (count > 0) | beyond
+
+
+CONVERSION_BYTES_PER_CELL = 48
+"""Peak bytes per converted cell of `grid_from_pixels` (its int64 corner gathers and the result)."""
+
+
+def check_conversion_size(h: int, w: int, resolution: float, cell_size: float,
+                          budget_bytes: float | None = None) -> None:
+    """Refuse, before any allocation, a cell size that makes no grid or too large a one.
+
+    Raises:
+        ValueError: the cell is larger than the map (every cell would reach past it), or the grid
+            would need more than ``budget_bytes`` (default: the MDP's, `mdp.DEFAULT_MEMORY_BUDGET_BYTES`)
+            to convert.
+    """
+    from .mdp import DEFAULT_MEMORY_BUDGET_BYTES
+
+    budget = DEFAULT_MEMORY_BUDGET_BYTES if budget_bytes is None else budget_bytes
+    side = min(h, w) * resolution
+    if cell_size > side + 1e-12:
+        raise ValueError(f"cell size (--cell-size) {cell_size:g} m is larger than the map itself ({w * resolution:g} x "
+                         f"{h * resolution:g} m); at most {side:g} m")
+    k = cell_size / resolution
+    rows, cols = math.ceil(h / k - 1e-9), math.ceil(w / k - 1e-9)
+    need = rows * cols * CONVERSION_BYTES_PER_CELL + (h + 1) * (w + 1) * 24
+    if need > budget:
+        raise ValueError(f"cell size (--cell-size) {cell_size:g} m makes a {rows:,} x {cols:,} grid of the "
+                         f"{w * resolution:g} x {h * resolution:g} m map, about {need / 1e9:.1f} GB to convert, above "
+                         f"the memory budget of {budget / 1e9:.2f} GB; choose a larger cell size")
 
 
 def _read_text(path: FilePath) -> str:
@@ -341,6 +384,9 @@ def import_map(path: str | FilePath, cell_size: float, targets: Sequence[Cell], 
     if not (robot_radius >= 0 and math.isfinite(robot_radius)):
         raise ValueError(f"robot radius must be a non-negative number of metres, got {robot_radius!r}")
     if suffix in ROS_SUFFIXES:
+        if tile_size is not None:
+            raise ValueError(f"{path}: --tile-size (tile_size) applies to MovingAI .map files only; a ROS map's pixel "
+                             "size is its YAML's resolution")
         info = read_ros_yaml(path)
         classes = ros_pixel_classes(info)
         blocked, resolution = classes != FREE, info.resolution

@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import sys
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import Callable, Iterable, Mapping, Sequence
@@ -158,6 +159,7 @@ class Planning:
         self.mdps: dict = {}
         self.tables: dict = {}
         self.tours: dict = {}
+        self.costs: dict = {}
 
     def grid_map(self, spec: RunSpec) -> GridMap:
         if spec.map_name not in self.maps:
@@ -198,8 +200,16 @@ class Planning:
         if spec.planner == "ql":
             max_steps = QLearningConfig.preset(spec.schedule).max_steps
             return plan_ql(self.mdp(spec), self.table(spec), spec.pose, max_steps)
-        if spec.planner in ("optimal", "energy"):
-            return plan_optimal(self.mdp(spec), spec.pose)
+        if spec.planner in ("optimal", "energy"):  # one backward pass per MDP, then a walk per start
+            from .exact import optimal_costs
+
+            mdp = self.mdp(spec)
+            if mdp.action_cost is not None:  # the eight-move MDP: a search per start
+                return plan_optimal(mdp, spec.pose)
+            key = (spec.map_hash, spec.weights, spec.moves)
+            if key not in self.costs:
+                self.costs[key] = optimal_costs(mdp)
+            return plan_optimal(mdp, spec.pose, self.costs[key])
         if spec.planner == "tour":
             from .tour import prepare_tour
 
@@ -272,9 +282,10 @@ def run_specs(specs: Sequence[RunSpec], store: str | os.PathLike, *, planning: P
     with open_store(store) as save:
         if progress:
             progress(0, len(tasks))
-        for n, (i, sim) in enumerate(map_tasks(simulate_task, tasks, backend, jobs, address), 1):
-            for spec, head in groups[task_keys[i]]:
-                done[spec.key] = save({**head, **sim})
-            if progress:
-                progress(n, len(tasks))
+        with closing(map_tasks(simulate_task, tasks, backend, jobs, address)) as sims:
+            for n, (i, sim) in enumerate(sims, 1):  # an exception here stops the workers (closing)
+                for spec, head in groups[task_keys[i]]:
+                    done[spec.key] = save({**head, **sim})
+                if progress:
+                    progress(n, len(tasks))
     return [done[s.key] for s in specs]

@@ -17,18 +17,8 @@ import platform
 from pathlib import Path as FilePath
 from typing import Iterator, Sequence
 
-from qlmujoco.cli import OutputError, RunFiles, interruptible, refuse
-from qlmujoco.store import BACKENDS, BackendError, backend_session
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Bad arguments: one line on stderr and exit status 2 (no usage block, no traceback)."""
-
-    def error(self, message: str):
-        head, _, rest = message.partition(": ")
-        if head.startswith("argument ") and rest.startswith(head[len("argument "):].split("/")[0] + " "):
-            message = rest  # "argument --jobs: --jobs must be ..." says the option once
-        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
+from qlmujoco.cli import OneLineParser, OutputError, RunFiles, interruptible, refuse  # noqa: F401 (OneLineParser: here before)
+from qlmujoco.store import BACKENDS, BackendError, StoreError, backend_session
 
 
 def count(option: str, low: int = 1, allow_all: bool = False):
@@ -115,7 +105,10 @@ def study_run(args: argparse.Namespace, stores: Sequence[str]) -> Iterator[RunFi
             return f"{files.describe()}; the same command with --resume goes on from {resume_from}"
 
         with interruptible(kept):
-            yield files
+            try:
+                yield files
+            except StoreError as exc:  # the check at completion (`store.keep_only`)
+                raise SystemExit(f"error: {exc}") from None
 
 
 def load_average() -> list[float]:

@@ -33,14 +33,15 @@ from tqdm import tqdm
 from . import commands
 from qlmujoco import Pose, build_mdp, load_map
 from .grid_sim import SIM_STORE, SIM_SUMMARY_FIELDS, format_sim_table, simulate_sample, summarize_sim
-from .common import OneLineParser, add_moves_options, check_moves_options, study_weights
+from .common import add_moves_options, check_moves_options, study_weights
 from .grid_tours import add_import_options, load_study_map, run_tour_study, tabular_refusal
-from qlmujoco.cli import OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
+from qlmujoco.cli import OneLineParser, OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
-from qlmujoco.exact import value_iteration
+from qlmujoco.exact import optimal_costs, value_iteration
 from qlmujoco.mdp import MAX_TABULAR_TARGETS, check_mdp_size
 from qlmujoco.planners import DISPLAY_NAMES, PLANNER_NAMES, plan_ql, planners_for
 from qlmujoco.qlearning import SCHEDULES, QLearningConfig, save_table, train
+from qlmujoco.store import StoreError
 from qlmujoco.report import (PUBLISHED, format_table, plot_paths, plot_training_curve, study_note, write_csv,
                              write_json)
 
@@ -75,8 +76,9 @@ def parse_args(argv, map_name: str | None, schedule: str | None, reward: str | N
     ap.add_argument("--first-seed", type=int, default=0, help="seed of the first table; table i uses first_seed + i")
     ap.add_argument("--episodes", type=int, default=None, help="override the schedule's episode budget")
     ap.add_argument("--repeats", type=int, default=5, help="planning-time repeats per start pose (median)")
-    ap.add_argument("--plot-start", type=int, nargs=3, default=(0, 0, 0), metavar=("ROW", "COL", "HEADING"),
-                    help="start pose drawn in paths.png (default 0 0 0)")
+    ap.add_argument("--plot-start", type=int, nargs=3, default=None, metavar=("ROW", "COL", "HEADING"),
+                    help="start pose drawn in paths.png (default: 0 0 0 where that cell is free, else the first "
+                    "target's cell, heading 0)")
     ap.add_argument("--out", type=FilePath, default=None,
                     help="output folder (default results/<map>); a rerun replaces the previous run's files")
     sim = ap.add_argument_group("physical execution in MuJoCo")
@@ -136,9 +138,14 @@ def main(argv=None, map_name: str | None = None, schedule: str = "lars2023", rew
     """
     args = parse_args(argv, map_name, schedule, reward)
     grid_map = getattr(args, "grid_map", None) or load_map(args.map)
-    plot_start = Pose(*args.plot_start)
-    if not grid_map.is_free(plot_start.cell) or plot_start.heading not in range(4):
-        refuse(f"--plot-start {tuple(args.plot_start)}: not a free cell with heading 0..3 on {grid_map.name}")
+    if args.plot_start is None:
+        plot_start = default_plot_start(grid_map)
+    else:
+        plot_start = Pose(*args.plot_start)
+        if not grid_map.is_free(plot_start.cell) or plot_start.heading not in range(4):
+            refuse(f"--plot-start {' '.join(map(str, args.plot_start))}: not a free cell with heading 0..3 on "
+                   f"{grid_map.name} (a free cell of its {grid_map.rows} x {grid_map.cols} grid, e.g. "
+                   f"{' '.join(map(str, default_plot_start(grid_map).cell))} 0)")
     if args.moves == 8:  # the same physical heading in 45-degree units
         plot_start = Pose(plot_start.row, plot_start.col, 2 * plot_start.heading, 8)
     try:
@@ -151,14 +158,28 @@ def main(argv=None, map_name: str | None = None, schedule: str = "lars2023", rew
         refuse(f"--moves {args.moves}: {grid_map.name} is planned by the many-target tour planner, which has only the "
                "orthogonal moves (--moves 4)")
     with interruptible(files.describe):
-        if left_out:
-            summary, failed = run_tour_study(args, grid_map, plot_start, files, left_out)
-        else:
-            summary, failed = run_study(args, grid_map, plot_start, files)
+        try:
+            if left_out:
+                summary, failed = run_tour_study(args, grid_map, plot_start, files, left_out)
+            else:
+                summary, failed = run_study(args, grid_map, plot_start, files)
+        except StoreError as exc:  # the check at completion (store.keep_only) found lost records
+            raise SystemExit(f"error: {exc}") from None
         files.finish()
     if failed:
         raise SystemExit(f"error: {' and '.join(failed)} failed (above); every other output is in {args.out}/")
     return summary
+
+
+def default_plot_start(grid_map) -> Pose:
+    """The pose paths.png starts from when ``--plot-start`` is not given: cell (0, 0) heading 0
+    where that cell is free (the shipped maps' figures), else the first target's cell (an
+    imported map's corner is usually its wall), else the first free cell in row-major order."""
+    if grid_map.is_free((0, 0)):
+        return Pose(0, 0, 0)
+    if grid_map.targets:
+        return Pose(*grid_map.targets[0], 0)
+    return Pose(*grid_map.free_cells[0], 0)
 
 
 def train_tables(mdp, config: QLearningConfig, seeds: list[int], out: FilePath, files: RunFiles):
@@ -182,11 +203,20 @@ def train_tables(mdp, config: QLearningConfig, seeds: list[int], out: FilePath, 
     return tables, train_s
 
 
-def evaluate_all(mdp, tables, config: QLearningConfig, starts, repeats: int) -> list[dict]:
-    """Every baseline, the optimum and every Q-table from every start pose: the per-start rows."""
+def evaluate_all(mdp, tables, config: QLearningConfig, starts, repeats: int, timings: dict | None = None) -> list[dict]:
+    """Every baseline, the optimum and every Q-table from every start pose: the per-start rows.
+    The optimum plans every start from one backward pass (`exact.optimal_costs`), whose seconds go
+    to ``timings["optimal_cost_to_go_s"]``."""
     grid_map = mdp.grid_map
     rows = []
-    planners = planners_for(mdp)
+    cost_to_go = None
+    if mdp.action_cost is None:  # the eight-move MDP's optimum is searched per start (`planners.plan_optimal`)
+        with phase(f"the exact optimum's cost-to-go: one backward pass over {mdp.n_states:,} states, for every start"):
+            t0 = time.perf_counter()
+            cost_to_go = optimal_costs(mdp)
+            if timings is not None:
+                timings["optimal_cost_to_go_s"] = time.perf_counter() - t0
+    planners = planners_for(mdp, cost_to_go=cost_to_go)
     baselines = ("dijkstra", "astar", "bfs", "optimal")
     with tqdm(total=len(baselines) + len(tables), desc=f"evaluating from {len(starts)} start poses",
               unit="planner", file=sys.stderr) as bar:
@@ -267,7 +297,8 @@ def study_meta(args, grid_map, mdp, config, tables, train_s, compile_s, n_starts
         "ql_seeds_converged_at_first_check": sum(1 for t in tables if t.checks and t.checks[0][1] == 0),
         "discounted_optimum_gap": vi_gap,
         "planning_time": f"median of {args.repeats} calls per start pose; MDP tables, Q-table loading and "
-        "kernel compilation excluded",
+        "kernel compilation excluded; the optimum's is the walk along its cost-to-go, computed once for every "
+        "start (optimal_cost_to_go_s)",
         "path_length_cells_m": "path_length_m + one cell: the cells of the path including the start, as the "
         "published baseline rows count length",
     }
@@ -291,7 +322,8 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
     # 1. Train.
     tables, train_s = train_tables(mdp, config, seeds, out, files)
     # 2. Evaluate every planner from every start pose; the per-start rows go to disk first.
-    rows = [r | {"moves": args.moves} for r in evaluate_all(mdp, tables, config, starts, args.repeats)]
+    timings: dict = {}
+    rows = [r | {"moves": args.moves} for r in evaluate_all(mdp, tables, config, starts, args.repeats, timings)]
     files.add(write_csv(out / "per_start.csv", rows, PER_START_FIELDS + ("moves",)))
     # The exact discounted optimum: how much of QL's gap the discount factor alone explains.
     with phase(f"value iteration (the exact gamma={config.gamma} optimum) and its greedy paths"):
@@ -304,6 +336,7 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
         summary = summarize_planners(rows, map_name, grid_map.cell_size)
         meta = study_meta(args, grid_map, mdp, config, tables, train_s, compile_s, len(starts),
                           optimality_gap(rows + vi_rows, "vi_greedy"))
+        meta["optimal_cost_to_go_s"] = timings.get("optimal_cost_to_go_s")
     except Exception as exc:
         say(f"error: could not summarise the results: {type(exc).__name__}: {exc}; the tables and "
             "per_start.csv are kept")

@@ -46,7 +46,7 @@ from tqdm import tqdm
 from . import commands
 from .common import OneLineParser, add_moves_options, check_moves_options, study_weights
 from qlmujoco.batch import CONTROLLERS
-from qlmujoco.cli import OutputError, check_output_dir, interruptible, phase, say, warm_up_kernels
+from qlmujoco.cli import OneLineParser, OutputError, check_output_dir, interruptible, phase, say, warm_up_kernels
 from qlmujoco.grid import GridMap, load_map
 from qlmujoco.mdp import MDP, build_mdp, check_mdp_size
 from qlmujoco.path import Pose
