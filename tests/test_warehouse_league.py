@@ -103,3 +103,20 @@ def test_team_size_limits(tmp_path):
 def test_unknown_problem_name():
     with pytest.raises(ProblemError, match=r"--problem nowhere: not a file nor a known problem"):
         load_problem("nowhere")
+
+
+def test_start_kit_actions_and_their_replay():
+    """The start kit's letters from our (cell, heading) steps, and back through our simulator."""
+    from qlmujoco.warehouse.league_peer import Replay, actions_of
+    from qlmujoco.warehouse.lifelong import run_lifelong
+    from qlmujoco.warehouse.problem import Problem
+
+    pos, head = np.array([0, 5, 7, 9]), np.array([0, 3, 1, 2])
+    assert actions_of(pos, head, np.array([1, 5, 7, 9]), np.array([0, 0, 0, 2])) == ["F", "R", "C", "W"]
+    # a 1 x 4 corridor, task at cell 3 then 0: F F F (done at 3), R R (face west), F F F (done at 6... 8)
+    p = Problem(name="c", source="test", format="ours", height=1, width=4, free=np.ones(4, bool), letters=(),
+                starts=np.array([0], np.int32), team_size=1, tasks=((3,), (0,)), reveal=1.0, assignment="roundrobin")
+    r = run_lifelong(p, Replay([list("FFFRRFFF")]), steps=8, bound=False)
+    assert r.valid and r.tasks_finished == 2
+    r = run_lifelong(p, Replay([list("FFFRFFFF")]), steps=8, bound=False)  # one turn short: forward off the map
+    assert not r.valid and r.violations[0].kind == "off_map"
