@@ -1,6 +1,5 @@
 """A planner for one robot alone, for the simulator's tests: a shortest step by the distance tables."""
 
-import numpy as np
 
 from qlmujoco.mapf.graph import distances_to, rotation_distances_to
 
