@@ -215,9 +215,10 @@ def test_heading_for_the_other_bay_never_arrives_unless_it_passes_its_own(lib):
 def brute_force_encounters(lib) -> set[tuple]:
     states = [(p, d, st) for p in range(2) for d in range(2) for st in (TO_BAY, CARRY, RETURN)]
 
+    dist = {k: bfs(lib, goal_nodes(lib, *k)) for k in states}
+
     def nearer(a, b, p, d, st):
-        dist = bfs(lib, goal_nodes(lib, p, d, st))
-        return dist[a] < dist[b]
+        return dist[p, d, st][a] < dist[p, d, st][b]
 
     out = set()
     for u in range(lib.n_nodes):
