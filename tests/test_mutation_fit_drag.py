@@ -67,8 +67,9 @@ def test_fit_recovers_a_known_no_load_current_and_drag(fit_drag, monkeypatch, i0
     monkeypatch.setattr(fit_drag, "published_motion_power",
                         lambda v: hand_power(i0, b)[np.searchsorted(speeds, v)])
     got_i0, got_b = fit_drag.fit(samples())
-    # four refinements of a 21-point grid over [0, 1] A and [0, 5e-5] N m s/rad: steps 5e-5 and 2.5e-9
-    assert got_i0 == pytest.approx(i0, abs=1e-4) and got_b == pytest.approx(b, abs=1e-8)
+    # a 21-point grid over [0, 1] A and [0, 5e-5] N m s/rad, refined three times to +-1 step around
+    # its best point: last steps 5e-5 A and 2.5e-9 N m s/rad, so within half a step of the truth
+    assert got_i0 == pytest.approx(i0, abs=2.6e-5) and got_b == pytest.approx(b, abs=1.3e-9)
 
 
 def test_fit_keeps_the_viscous_drag_non_negative(fit_drag, monkeypatch):
