@@ -91,3 +91,23 @@ def test_the_step_cap_is_twice_the_largest_optimal_cost_in_moves(watched):
     optimal = optimal_costs(mdp)[mdp.evaluation_starts()]
     worst = optimal[np.isfinite(optimal)].max() / mdp.weights.forward_cost
     assert rec["max_steps"] == seen["config"].max_steps == max(200, int(np.ceil(2 * worst)))
+
+
+def test_a_run_out_of_budget_records_no_convergence_and_a_cap_above_200(monkeypatch):
+    """20 x 20, 4 targets, seed 0: the largest optimal tour costs 101.95 forward moves, so the
+    step cap is ceil(2 x 101.95) = 204, above the dissertation's floor of 200 (a cap of one
+    optimum, or the floor alone, gives 200); 1,000 episodes do not converge it."""
+    monkeypatch.setattr(scaling_study, "VI_MAX_STATES", 0)  # value iteration is not what is tested
+    task = {"sweep": "size", "rows": 20, "cols": 20, "targets": 4, "seed": 0, "max_episodes": 1000,
+            "params": asdict(WarehouseParams())}
+    grid_map = warehouse_layout(20, 20, 4, 0, WarehouseParams())
+    mdp = build_mdp(grid_map)
+    optimal = optimal_costs(mdp)[mdp.evaluation_starts()]
+    worst = optimal[np.isfinite(optimal)].max() / mdp.weights.forward_cost
+    assert 100 < worst < 101.99
+    rec = scaling_study._nan_record(task)
+    rec["states"] = mdp.n_states
+    scaling_study._measure_ql(grid_map, mdp, task, rec)
+    assert rec["max_steps"] == int(np.ceil(2 * worst)) == 204
+    assert not rec["converged"] and rec["episodes"] == 1000 and rec["not_converged_at_end"] > 0
+    assert rec["settled_episodes"] is None and rec["gap_pct_at_convergence"] is None
