@@ -132,3 +132,15 @@ def test_the_environment_follows_the_executor_step_by_step(lib, starts, books):
     assert len(left_at) == n
     # the robots leave at different times: one of them leaves while the others are still on the floor
     assert len(set(left_at.values())) > 1
+
+
+def test_a_robot_that_finishes_beside_another_observes_no_neighbour(lib):
+    """Robot 1 has no book and steps from node 1 onto bay 0 (node 0), finishing; robot 0 waits on
+    node 4, right below the bay. Robot 1's last observation is (node 0, book 0, 0, returning) with
+    no neighbour bits, and robot 0, beside the bay, no longer sees robot 1 there."""
+    env = LibraryFleetEnv(lib, n_robots=2, n_books=1, max_steps=10)
+    env.reset(options={"task": Task(Books(bay=[1], delivery=[0]), [4, 1])})
+    obs, _, term, _, infos = env.step({"robot_0": WAIT, "robot_1": 2})  # 2 = left: 1 -> 0
+    assert term == {"robot_0": False, "robot_1": True} and infos["robot_1"]["node"] == 0
+    assert obs["robot_1"] == state(lib, 0, 0, 0, RETURN, 0)
+    assert obs["robot_0"] == state(lib, 4, 1, 0, TO_BAY, 0)
