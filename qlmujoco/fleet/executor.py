@@ -6,13 +6,18 @@ never share a node and never swap. A run fails when a robot tries to move onto a
 collision; the authors' evaluation loop hangs forever there, ``while True: pass``) or when it
 has not finished after ``max_steps`` (500) steps; it always ends.
 
+Livelocks: the greedy fleet is deterministic, so a joint state that repeats with no task event
+in between (`find_livelock`) is a livelock: the robots would cycle for ever, and the run ends at
+the step cap. `run_policy` counts them (`FleetRun.livelocks`) and, with ``escape`` > 0, breaks
+them by the escape rule of `kernels.policy_episode` (seeded by ``escape_seed``).
+
 `run_from_positions` scores any method's trajectory (a centralized plan, a learner of one's
 own) with the same queue rule and the same accounting, and rejects invalid motion.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -45,6 +50,11 @@ class FleetRun:
         stages: int (T + 1, n_robots), `tasks` stage of each robot (TO_BAY .. DONE).
         goals: int (T + 1, n_robots), node each robot is heading for (its bay or delivery
             point), -1 while returning or done.
+        livelocks: livelocks detected by `run_policy` (`kernels.policy_episode`: each time a
+            joint state repeated with no event since the detector's memory last started; 0 for
+            a trajectory scored from positions).
+        first_livelock: time step of the first detection, -1 if none.
+        escapes: escape steps taken (``escape`` > 0 only; one after each detection).
     """
 
     success: bool
@@ -55,6 +65,9 @@ class FleetRun:
     books_delivered: int
     stages: np.ndarray | None = None
     goals: np.ndarray | None = None
+    livelocks: int = 0
+    first_livelock: int = -1
+    escapes: int = 0
 
     @property
     def n_robots(self) -> int:
@@ -75,6 +88,27 @@ def _arrays(library: Library, handover: str = "ours"):
     """The kernels' map arrays: next_node, manhattan, bay_nodes, dp_nodes, `tasks.node_kinds`."""
     return (library.next_node, library.manhattan, library.bay_nodes, library.delivery_nodes,
             node_kinds(library, handover))
+
+
+def find_livelock(positions: np.ndarray, stages: np.ndarray) -> tuple[int, int] | None:
+    """The first repeated joint state of a trajectory with no event in between, as (t1, t2),
+    t1 < t2 the two times; None if there is none.
+
+    ``positions`` and ``stages`` are `FleetRun`'s (T + 1, n) arrays. Every event (pick-up,
+    delivery, hand-over, finish) changes some robot's stage, and between events the books and the
+    queue stay as they are, so equal nodes and stages at t1 and t2 with no stage change in
+    between are the same joint state (written apart from the compiled detector of
+    `kernels.policy_episode`, which it must agree with)."""
+    positions, stages = np.asarray(positions), np.asarray(stages)
+    seen: dict[bytes, int] = {}
+    for t in range(positions.shape[0]):
+        if t and not np.array_equal(stages[t], stages[t - 1]):
+            seen = {}
+        key = positions[t].tobytes()
+        if key in seen:
+            return seen[key], t
+        seen[key] = t
+    return None
 
 
 def run_from_positions(library: Library, books: Books, positions: np.ndarray, *,
@@ -126,9 +160,12 @@ def run_from_positions(library: Library, books: Books, positions: np.ndarray, *,
 
 
 def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards = Rewards(),
-               max_steps: int = MAX_FLEET_STEPS, handover: str = "ours") -> FleetRun:
+               max_steps: int = MAX_FLEET_STEPS, handover: str = "ours", escape: float = 0.0,
+               escape_seed: int = 0) -> FleetRun:
     """Execute ``task`` with every robot following the greedy policy of the shared table ``q``,
-    books handed out by the queue rule with ``handover`` (`tasks.HANDOVER_RULES`).
+    books handed out by the queue rule with ``handover`` (`tasks.HANDOVER_RULES`); livelocks
+    counted and, with ``escape`` (a probability, 0 to 1; `kernels.policy_episode`), broken by the
+    escape rule, its random numbers from ``escape_seed``.
 
     Raises:
         ValueError: naming the parameter, for a table of the wrong shape or type or with
@@ -146,13 +183,16 @@ def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards 
     p, d, stage, active, qptr = kernels.queue_state(n)
     bb, bd = task.books.bay.copy(), task.books.delivery.copy()
     kernels.start_robots(pos, p, d, stage, active, qptr, bb, bd, bay_nodes, dp_nodes, kind)
+    if not (isinstance(escape, (int, float)) and not isinstance(escape, bool) and 0.0 <= escape <= 1.0):
+        raise ValueError(f"escape must be a probability in [0, 1], got {escape!r}")
+    escape_seed = checks.seed(escape_seed, "escape_seed")
     trace = np.zeros((max_steps + 1, n), dtype=np.int64)
     visited = np.zeros(q.shape[0], dtype=np.bool_)
-    t, status, culprit = kernels.fleet_episode(
+    rng = np.array([escape_seed], dtype=np.uint64)
+    t, status, culprit, livelocks, first = kernels.policy_episode(
         q, next_node, manhattan, bay_nodes, dp_nodes, kind, rewards.as_array(),
-        pos, p, d, stage, active, qptr, bb, bd,
-        kernels.FINISH, max_steps, 0.0, 0.0, 0.0, kernels.LEARN_NONE, True,
-        np.zeros(1, dtype=np.uint64), visited, trace, np.zeros(n, dtype=np.int64), np.zeros(n),
+        pos, p, d, stage, active, qptr, bb, bd, max_steps, float(escape), rng, visited, trace,
+        np.zeros(n, dtype=np.int64),
     )
     checks.finite_rows(q, visited)
     failure = ""
@@ -160,5 +200,6 @@ def run_policy(library: Library, q: np.ndarray, task: Task, *, rewards: Rewards 
         failure = f"collision: robot {culprit} tried to move onto another robot at step {t}"
     elif status == kernels.STEP_CAP:
         failure = f"step cap: not finished within {max_steps} steps"
-    return run_from_positions(library, task.books, trace[: t + 1], max_steps=max_steps, failure=failure,
-                              handover=handover)
+    run = run_from_positions(library, task.books, trace[: t + 1], max_steps=max_steps, failure=failure,
+                             handover=handover)
+    return replace(run, livelocks=int(livelocks), first_livelock=int(first), escapes=int(livelocks) if escape > 0 else 0)

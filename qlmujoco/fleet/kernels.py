@@ -425,3 +425,116 @@ def replay(next_node, bay_nodes, dp_nodes, kind, positions, book_bay, book_dp, i
             elif stage[i] == CARRY:
                 goal_tr[t, i] = dp_nodes[d[i]]
     return stage_tr, goal_tr, steps, delivered, bad_t, code
+
+
+@numba.njit(cache=True, inline="always")
+def _row_hash(pos):
+    """A 64-bit hash of a row of node ids (FNV-1a over the entries), to find repeated rows fast."""
+    h = np.uint64(14695981039346656037)
+    for v in pos:
+        h = (h ^ np.uint64(v + 1)) * np.uint64(1099511628211)
+    return h
+
+
+@numba.njit(cache=True)
+def _repeated(trace, hashes, since, t):
+    """Whether row ``t`` of ``trace`` equals one of rows ``since .. t - 1``."""
+    for k in range(since, t):
+        if hashes[k] == hashes[t]:
+            same = True
+            for j in range(trace.shape[1]):
+                if trace[k, j] != trace[t, j]:
+                    same = False
+                    break
+            if same:
+                return True
+    return False
+
+
+@numba.njit(cache=True, inline="always")
+def _escape_action(next_node, occ, node, rng):
+    """A uniform action among waiting and the moves onto nodes free now (`policy_episode`'s escape)."""
+    count = 1
+    for a in range(4):
+        m = next_node[node, a]
+        if m >= 0 and occ[m] < 0:
+            count += 1
+    k = int(_next_random(rng) * count)
+    for a in range(4):
+        m = next_node[node, a]
+        if m >= 0 and occ[m] < 0:
+            if k == 0:
+                return a
+            k -= 1
+    return WAIT
+
+
+@numba.njit(cache=True)
+def policy_episode(q, next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
+                   pos, p, d, stage, active, qptr, book_bay, book_dp, max_steps, escape, rng, visited, trace, steps):
+    """A greedy evaluation run of the shared table (`fleet_episode` with epsilon 0, no learning,
+    a collision failing the run) with the livelock detector and, with ``escape``, the rule that
+    breaks livelocks.
+
+    Detector: the joint state (every robot's node, stage, book and the queue) repeats with no
+    event (pick-up, delivery, hand-over, finish) in between: the greedy fleet is deterministic,
+    so from then on it would cycle for ever. Between events only the nodes change, so a repeated
+    row of node ids since the last event is a repeated joint state.
+
+    Escape rule (with ``escape`` > 0): in the step after a detection, every active robot, deciding
+    in index order as always, takes with probability ``escape`` a uniform action among waiting
+    and the moves onto nodes free at that moment instead of its greedy action (random
+    symmetry breaking, as a randomised back-off). After each detection the detector's memory
+    starts afresh (without the rule a cycle of period P is then found again every P steps).
+    ``rng`` (splitmix64 state) is used only in escape steps, so without a livelock the run is the
+    greedy run bit for bit. ``visited`` marks every state a robot acted from.
+
+    Returns:
+        (time steps taken, status OK / COLLISION / STEP_CAP, robot that collided or -1,
+        livelocks detected, time of the first detection or -1).
+    """
+    n = pos.shape[0]
+    n_nodes, n_bays, n_dp = next_node.shape[0], bay_nodes.shape[0], dp_nodes.shape[0]
+    available = next_node >= 0
+    hashes = np.zeros(max_steps + 1, dtype=np.uint64)
+    trace[0, :] = pos
+    hashes[0] = _row_hash(pos)
+    since, detections, first, escaping = 0, 0, -1, False
+    for t in range(max_steps):
+        if not active.any():
+            return t, OK, -1, detections, first
+        occ = occupancy(pos, active, n_nodes)
+        had_event = False
+        for i in range(n):
+            if not active[i]:
+                continue
+            s = encode(pos[i], p[i], d[i], stage[i], neighbour_bits(next_node, occ, pos[i], i), n_bays, n_dp)
+            visited[s] = True
+            if escaping and _next_random(rng) < escape:
+                action = _escape_action(next_node, occ, pos[i], rng)
+            else:
+                action = _best_available(q, s, available, pos[i])
+            _, collided, event = move_robot(i, action, next_node, manhattan, bay_nodes, dp_nodes, kind, weights,
+                                            pos, p, d, stage, active, occ, qptr, book_bay, book_dp)
+            steps[i] += 1
+            if event != NO_EVENT:
+                had_event = True
+            if event == FINISH:
+                active[i] = False
+            if collided:
+                trace[t + 1, :] = pos
+                return t + 1, COLLISION, i, detections, first
+        trace[t + 1, :] = pos
+        hashes[t + 1] = _row_hash(pos)
+        escaping = False
+        if had_event:
+            since = t + 1
+        elif _repeated(trace, hashes, since, t + 1):
+            detections += 1
+            if first < 0:
+                first = t + 1
+            escaping = escape > 0.0
+            since = t + 1
+    if not active.any():
+        return max_steps, OK, -1, detections, first
+    return max_steps, STEP_CAP, -1, detections, first

@@ -118,28 +118,60 @@ class Task:
         return int(self.starts.shape[0])
 
 
-def book_stream(library: Library, n_books: int, seed: int, run: int = 0) -> Books:
-    """``n_books`` books, bay and delivery point each uniform, from seed ``(seed, run)``."""
+BAY_ORDERS = ("uniform", "authors")
+"""How a stream's books take their bays: each uniform (ours), or `AUTHORS_BAY_ORDER` over and over."""
+AUTHORS_BAY_ORDER = (0, 4, 1, 3, 2, 1, 3, 2, 4, 0)
+"""The bays of the authors' queued books in the order they come (``GridWorld.generate_demand``,
+`rules` RULES), bay indices as in `Library.bays` (left to right on floor 0); repeated for
+streams of more than ten books. Their delivery points stay uniform. (Read from their code's
+fixed list; that bay 0 is their left-most bay is an assumption.)"""
+EVAL_STREAM_KEY = 1
+"""Entropy word that sets the streams of ``eval_seed`` apart from those of a training seed."""
+
+
+def _stream_key(seed: int, run: int, eval_seed: int | None) -> list[int]:
+    """SeedSequence entropy of run ``run``: ``[seed, run]``, or ``[eval_seed, run, EVAL_STREAM_KEY]``
+    for streams drawn from their own evaluation seed (fresh: none equals a training seed's)."""
+    return [seed, run] if eval_seed is None else [eval_seed, run, EVAL_STREAM_KEY]
+
+
+def book_stream(library: Library, n_books: int, seed: int, run: int = 0, *, bay_order: str = "uniform",
+                eval_seed: int | None = None) -> Books:
+    """``n_books`` books, bay and delivery point each uniform, from seed ``(seed, run)`` (or from
+    ``eval_seed``, `_stream_key`). ``bay_order="authors"``: the bays in `AUTHORS_BAY_ORDER`
+    instead, the delivery points the same as in the uniform stream of the same seed."""
     if n_books < 0:
         raise ValueError(f"n_books must be non-negative, got {n_books}")
-    rng = np.random.default_rng([seed, run, 0])
-    return Books(
-        bay=rng.integers(0, len(library.bays), n_books),
-        delivery=rng.integers(0, len(library.delivery), n_books),
-    )
+    if bay_order not in BAY_ORDERS:
+        raise ValueError(f"bay_order must be one of {BAY_ORDERS}, got {bay_order!r}")
+    rng = np.random.default_rng(_stream_key(seed, run, eval_seed) + [0])
+    bay = rng.integers(0, len(library.bays), n_books)
+    delivery = rng.integers(0, len(library.delivery), n_books)
+    if bay_order == "authors":
+        if len(library.bays) < len(set(AUTHORS_BAY_ORDER)):
+            raise ValueError(f"bay_order 'authors' needs {len(set(AUTHORS_BAY_ORDER))} bays, "
+                             f"library {library.name!r} has {len(library.bays)}")
+        bay = np.resize(np.array(AUTHORS_BAY_ORDER, dtype=np.int64), n_books)
+    return Books(bay=bay, delivery=delivery)
 
 
-def start_nodes(library: Library, n_robots: int, seed: int, run: int = 0) -> np.ndarray:
-    """``n_robots`` distinct start nodes, uniform over the navigable cells, from ``(seed, run, n)``."""
+def start_nodes(library: Library, n_robots: int, seed: int, run: int = 0, *, eval_seed: int | None = None) -> np.ndarray:
+    """``n_robots`` distinct start nodes, uniform over the navigable cells, from ``(seed, run, n)``
+    (or from ``eval_seed``, `_stream_key`)."""
     if not 1 <= n_robots <= library.n_nodes:
         raise ValueError(f"n_robots must be 1..{library.n_nodes}, got {n_robots}")
-    rng = np.random.default_rng([seed, run, 1, n_robots])
+    rng = np.random.default_rng(_stream_key(seed, run, eval_seed) + [1, n_robots])
     return rng.choice(library.n_nodes, size=n_robots, replace=False).astype(np.int64)
 
 
-def evaluation_tasks(library: Library, n_robots: int, n_runs: int = 100, n_books: int = 10, seed: int = 0) -> list[Task]:
-    """The tasks of Table 8's evaluation: run ``k`` has book stream ``(seed, k)`` for every fleet size."""
+def evaluation_tasks(library: Library, n_robots: int, n_runs: int = 100, n_books: int = 10, seed: int = 0, *,
+                     eval_seed: int | None = None, bay_order: str = "uniform") -> list[Task]:
+    """The tasks of Table 8's evaluation: run ``k`` has book stream ``(seed, k)`` for every fleet
+    size. With ``eval_seed`` the streams come from it instead, apart from every training seed's
+    (`_stream_key`), so that all training seeds serve the same fresh streams; ``bay_order`` as in
+    `book_stream`."""
     return [
-        Task(book_stream(library, n_books, seed, k), start_nodes(library, n_robots, seed, k))
+        Task(book_stream(library, n_books, seed, k, bay_order=bay_order, eval_seed=eval_seed),
+             start_nodes(library, n_robots, seed, k, eval_seed=eval_seed))
         for k in range(n_runs)
     ]

@@ -535,6 +535,43 @@ def train_plain(library: Library, episodes: int, config: TrainConfig = TrainConf
     return tr.result(f"ql_plain_{episodes}", seed)
 
 
+PLAIN_FLEET_SHARE = 0.5
+"""`train_plain_fleet`: the share of its episodes that are single-robot whole-task episodes."""
+
+
+def train_plain_fleet(library: Library, episodes: int, config: TrainConfig = TrainConfig(), seed: int = 0) -> TrainedFleet:
+    """Plain Q-learning that also meets other robots: no curriculum, no transfer, no arrival
+    check, a baseline for H2 that, unlike `train_plain`, learns the states with a robot around.
+
+    The first `PLAIN_FLEET_SHARE` of the ``episodes`` are `train_plain`'s (RULES 6: one robot, a
+    uniform start state, the whole task); the rest are stage 4's fleet episodes (RULES 3: the
+    whole task with ``config.fleet_levels``' robots and books, the episodes split between the
+    levels in their epochs' proportions, 5 : 3 : 2), all from a zero table. Epsilon falls by eq.
+    3.6 from 1.0 to 0.1 over all the episodes, piece by piece (a design of this package: the
+    dissertation's plain baseline is single-robot only, and at 5 or 9 robots its table has never
+    seen a neighbour).
+    """
+    _check_training(library, config, seed, fleet_levels=True)
+    checks.integer(episodes, "episodes", low=2)
+    tr = _Trainer(library, config, seed)
+    n_, p_, d_, a_ = np.meshgrid(np.arange(library.n_nodes), np.arange(len(library.bays)),
+                                 np.arange(len(library.delivery)), np.arange(3), indexing="ij")
+    pool = np.stack([x.reshape(-1) for x in (n_, p_, d_, a_)], axis=1).astype(np.int64)
+    single = max(1, int(round(episodes * PLAIN_FLEET_SHARE)))
+    weights = np.array([lv[2] for lv in config.fleet_levels], dtype=float)
+    counts = np.floor((episodes - single) * weights / weights.sum()).astype(int)
+    counts[-1] += episodes - single - int(counts.sum())
+    eps = lambda k: 1.0 + (EPSILON_MIN - 1.0) * k / episodes  # noqa: E731 (eq. 3.6 after k episodes)
+    done = 0
+    tr.run(0, "plain", 1, "whole task", single, pool, eps(0), eps(single), kernels.FINISH, max_steps=MAX_FLEET_STEPS)
+    done += single
+    for k, ((robots, books, _), count) in enumerate(zip(config.fleet_levels, counts)):
+        tr.run(4, "plain fleet", k + 1, f"{robots} robots, {books} books", int(count), None, eps(done),
+               eps(done + int(count)), kernels.FINISH, robots, books, MAX_FLEET_STEPS)
+        done += int(count)
+    return tr.result(f"ql_plain_fleet_{episodes}", seed)
+
+
 def _check_training(library: Library, config: TrainConfig, seed: int, fleet_levels: bool = False) -> None:
     """The inputs the training kernels take, checked before any is called (`checks`); the fleet
     levels of ``config`` too when they will run."""

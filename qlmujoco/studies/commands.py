@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, dict, str]] = {
     "scaling_study": ("scaling_study", {}, "section 2.2.4: how far tabular QL scales with map size and targets"),
     "convert_map": ("convert_map", {}, "a ROS map_server (.yaml) or MovingAI (.map) map in the package's format"),
     "library_multiagent": ("library_multiagent", {}, "chapter 3: many robots in the two-floor library, Tables 6-8"),
+    "library_h2": ("library_multiagent_h2", {}, "chapter 3's H2: fleet success against training episodes, CL+TL vs plain QL"),
     "render_video": ("render_video", {}, "headless MP4 of one run"),
     "manoeuvres": ("manoeuvres", {}, "what a cell, a turn and a corner cost the simulated Pioneer"),
     "drive_loop_ablation": ("drive_loop_ablation", {}, "each part of the firmware's drive loop switched on alone"),

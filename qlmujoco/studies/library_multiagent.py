@@ -33,21 +33,19 @@ from pathlib import Path as FilePath
 from . import commands
 from .common import OneLineParser, add_run_options, check_run_options, count, describe_load, finite, study_run
 from .library_multiagent_jobs import ProgressBar, job, job_key, job_list, train_config
-from .library_multiagent_methods import (FLEET_SIZES, MIN_SUCCESSFUL_RUNS, STORE, TABLE_8,  # noqa: F401 (report)
-                                         TABLE_8_QL)
+from .library_multiagent_methods import (DEFAULT_CBS_BUDGET, FLEET_SIZES, MIN_SUCCESSFUL_RUNS, STORE,  # noqa: F401
+                                         TABLE_8, TABLE_8_QL)  # TABLE_8, TABLE_8_QL: report reads them here
 from .library_multiagent_mujoco import mujoco_outputs
 from .library_multiagent_outputs import figure_plain, figure_steps, figure_training, write_summary, write_training
 from .library_multiagent_records import build_records, published_efficiency  # noqa: F401 (report)
-from .library_multiagent_tables import (table_6, table_7, table_8, table_certificate, table_common,
-                                        table_plain_curve, table_seeds)
+from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_budgets, table_certificate, table_common,
+                                        table_livelocks, table_plain_curve, table_seeds)
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.fleet import tasks, train
 from qlmujoco.fleet.layout import load_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
 from qlmujoco.grid import MapError
 from qlmujoco.store import compute, keep_only
-
-
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -74,9 +72,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--fleet-scale", type=finite("--fleet-scale", 0), default=train.FLEET_SCALE,
                     help=f"multiply stage 4's budget (default {train.FLEET_SCALE:g}; 1 is Table 5's, train.RULES 11)")
     ap.add_argument("--no-certify", action="store_true",
-                    help="no convergence certificate and no training from its failing states (train.RULES 10)")
+                    help="no arrival check and no training from its failing states (train.RULES 10)")
     ap.add_argument("--encounter-sample", type=count("--encounter-sample"), default=None,
-                    help="certify a seeded sample of this many two-robot encounters (default: all of them)")
+                    help="arrival-check a seeded sample of this many two-robot encounters (default: all of them)")
+    ap.add_argument("--eval-seed", type=count("--eval-seed", 0), default=None,
+                    help="draw the evaluation streams from this seed, apart from every training seed's, the same "
+                         "streams for every training seed (default: each training seed's own streams)")
+    ap.add_argument("--livelock-rule", choices=("none", "escape"), default="none",
+                    help="escape: also run ours with the livelock escape rule on the same streams "
+                         "(method ql_cl_tl_escape; kernels.policy_episode)")
     dep = ap.add_argument_group("departures from the authors' code (train.RULES, rules.RULES; README)")
     dep.add_argument("--stage4-books", choices=("table5", "authors"), default="table5",
                      help="books per stage-4 level: Table 5's 3/4/5 (default) or the authors' code's 4/6/8")
@@ -86,8 +90,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                      help="eq. 3.3 across floors: via the nearest channel (ours) or on the authors' stacked grid")
     dep.add_argument("--centralized-follow", choices=("index", "any"), default="index",
                      help="the planners' robots follow only a lower index, as the learned executor's (default), or any")
-    ap.add_argument("--cbs-nodes", type=count("--cbs-nodes"), default=50,
-                    help="CBS budget per assignment event, high-level expansions (default 50; reproducible, unlike a time budget)")
+    dep.add_argument("--bay-order", choices=tasks.BAY_ORDERS, default="uniform",
+                     help="the books' bays: each uniform (ours, default) or the authors' fixed order (tasks.AUTHORS_BAY_ORDER)")
+    cbs = ap.add_mutually_exclusive_group()
+    cbs.add_argument("--cbs-budgets", type=count("--cbs-budgets"), nargs="+", default=None,
+                     help="CBS budgets per assignment event, high-level expansions, one CBS method each "
+                          "(cbs at 50, cbs_N at N; default 50; reproducible, unlike a time budget)")
+    cbs.add_argument("--cbs-nodes", type=count("--cbs-nodes"), default=None, help="one CBS budget (--cbs-budgets N)")
     ap.add_argument("--no-centralized", action="store_true", help="skip the prioritized and CBS planners")
     ap.add_argument("--no-plain", action="store_true", help="skip plain Q-learning (Table 6's baseline and its curve)")
     ap.add_argument("--library", default="library_2floor", help="library map file or shipped name")
@@ -102,6 +111,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.seeds = args.seeds if args.seeds is not None else [0 if args.seed is None else args.seed]
     args.seeds = list(dict.fromkeys(args.seeds))
     args.robots = sorted(set(args.robots))
+    budgets = args.cbs_budgets or [args.cbs_nodes or DEFAULT_CBS_BUDGET]
+    args.cbs_budgets = list(dict.fromkeys(budgets))
+    args.cbs_nodes = args.cbs_budgets[0]
     check_run_options(ap, args)
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         ap.error(f"--video {args.video}: the name must end in .mp4")
@@ -152,6 +164,9 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
             "config": train_config(args).to_dict(), "compile_seconds": compile_s,
             "jobs": args.jobs, "backend": args.backend, "resumed": args.resume, "load_at_start": load_start,
             "n_states": n_states(library), "run_time_s": time.perf_counter() - t_start,
+            "eval_seed": args.eval_seed, "bay_order": args.bay_order, "livelock_rule": args.livelock_rule,
+            "cbs_budgets": args.cbs_budgets,
+            # the arrival check's final counts (the key keeps its old name, which the report reads)
             "certificate": {str(sd): training[sd]["ql_cl_tl"].get("not_arriving_final") for sd in args.seeds},
             "training_seconds": {str(sd): training[sd]["ql_cl_tl"]["total_seconds"] for sd in args.seeds}}
     write_summary(args.out, records, meta, files)
@@ -172,8 +187,15 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         for s in args.seeds[:1]:
             print(f"\nTotal steps on the runs ours, prioritized and CBS all finished (seed {s}):")
             print(table_common(records, s))
-    print("\nThe convergence certificate (train.RULES 10): states and encounters whose greedy policy never arrives:")
+    print("\nThe arrival check (train.RULES 10): states and encounters whose greedy policy never arrives:")
     print(table_certificate(training))
+    print("\nLivelocks (a joint state repeated with no event in between: the greedy fleet cycles for ever), runs of"
+          f" {args.runs} per seed{', with and without the escape rule on the same streams' if args.livelock_rule == 'escape' else ''}:")
+    print(table_livelocks(records))
+    if not args.no_centralized and len(args.cbs_budgets) > 1:
+        print("\nCBS budgets (expansions per assignment event): success, total steps on the successful runs and the"
+              " share of events that fell back to prioritized planning:")
+        print(table_cbs_budgets(records))
     for s in args.seeds[:1]:
         print(f"\nTable 6 (training time, seed {s}; this machine, {load_start}):")
         print(table_6(training, records, s))

@@ -16,7 +16,7 @@ from qlmujoco.fleet import bound, centralized, executor, table, tasks, train
 from qlmujoco.fleet.layout import parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards
 
-from .library_multiagent_methods import CHUNK_RUNS, LEARNED, PLAIN_CURVE
+from .library_multiagent_methods import CHUNK_RUNS, LEARNED, PLAIN_CURVE, cbs_name
 
 
 AUTHORS_FLEET_LEVELS = ((2, 4, 5000), (3, 6, 3000), (4, 8, 2000))
@@ -32,9 +32,11 @@ def train_config(args) -> train.TrainConfig:
                              distance=args.distance)
 
 
-def _runs_record(runs: list, max_steps: int) -> dict:
+def _runs_record(runs: list, max_steps: int, livelocks: bool = False) -> dict:
     """Per-run lists of a block of `executor.FleetRun`: success, steps per robot (a robot that had
-    not finished when the run ended counts ``max_steps``), total steps, makespan, why it failed."""
+    not finished when the run ended counts ``max_steps``), total steps, makespan, why it failed;
+    with ``livelocks`` (runs of the greedy fleet, `executor.run_policy`) whether a livelock was
+    detected and the escape steps taken."""
     spr, spr_all, total, total_all = [], [], [], []
     for r in runs:
         steps = np.asarray(r.steps_per_robot, dtype=float)
@@ -46,7 +48,38 @@ def _runs_record(runs: list, max_steps: int) -> dict:
         total_all.append(float(capped.sum()))
     return {"success": [bool(r.success) for r in runs], "steps_per_robot": spr, "steps_per_robot_all": spr_all,
             "total_steps": total, "total_steps_all": total_all, "makespan": [float(r.makespan) for r in runs],
-            "failure": [r.failure.split(":")[0] for r in runs], "delivered": [int(r.books_delivered) for r in runs]}
+            "failure": [r.failure.split(":")[0] for r in runs], "delivered": [int(r.books_delivered) for r in runs],
+            **({"livelock": [bool(r.livelocks) for r in runs], "escapes": [int(r.escapes) for r in runs]}
+               if livelocks else {})}
+
+
+def eval_tasks(library, task: dict, n: int, n_runs: int | None = None) -> list:
+    """The evaluation streams of a job: its training seed's, or those of ``task["eval_seed"]``
+    (`tasks.evaluation_tasks`), with ``task["bay_order"]`` (default uniform)."""
+    return tasks.evaluation_tasks(library, n, task["runs"] if n_runs is None else n_runs, task["books"], task["seed"],
+                                  eval_seed=task.get("eval_seed"), bay_order=task.get("bay_order", "uniform"))
+
+
+ESCAPE_PROBABILITY = 0.5
+"""The escape rule's probability that a robot leaves its greedy action in an escape step
+(`kernels.policy_episode`; a design choice, measured against no rule on the same streams)."""
+
+
+def escape_seed(task: dict, run: int, n: int) -> int:
+    """The escape rule's random stream of run ``run`` with ``n`` robots (its streams' seed)."""
+    s = task["seed"] if task.get("eval_seed") is None else task["eval_seed"]
+    return int(np.random.SeedSequence([s, run, n, 7]).generate_state(1, np.uint64)[0])
+
+
+def evaluate(library, q, task: dict, rewards, escape: float = 0.0) -> dict:
+    """`_runs_record` of the greedy fleet of table ``q`` on the job's streams at every fleet size."""
+    fleet = {}
+    for n in task["robots"]:
+        runs = [executor.run_policy(library, q, t, rewards=rewards, handover=task["handover"], escape=escape,
+                                    escape_seed=escape_seed(task, k, n) if escape else 0)
+                for k, t in enumerate(eval_tasks(library, task, n))]
+        fleet[str(n)] = _runs_record(runs, MAX_FLEET_STEPS, livelocks=True)
+    return fleet
 
 
 def job(task: dict) -> dict:
@@ -68,29 +101,30 @@ def _learned_job(library, task: dict) -> dict:
     t0 = time.perf_counter()
     if task["method"] == "ql_cl_tl":
         result = train.train_curriculum(library, config, task["seed"])
+    elif task["method"].startswith("ql_plain_fleet"):
+        result = train.train_plain_fleet(library, config.episodes(task["budget"]), config, task["seed"])
     else:
         result = train.train_plain(library, config.episodes(task["budget"]), config, task["seed"])
     wall = time.perf_counter() - t0
     if task.get("table_path"):
         table.save_fleet_table(result, task["table_path"])
-    fleet = {}
-    for n in task["robots"]:
-        runs = [executor.run_policy(library, result.q, t, rewards=config.rewards, handover=task["handover"])
-                for t in tasks.evaluation_tasks(library, n, task["runs"], task["books"], task["seed"])]
-        fleet[str(n)] = _runs_record(runs, MAX_FLEET_STEPS)
-    return {"kind": "learned", "method": task["method"], "seed": task["seed"], "training": training_record(result, wall),
-            "fleet": fleet, "table_sha256": hashlib.sha256(result.q.tobytes()).hexdigest()}
+    out = {"kind": "learned", "method": task["method"], "seed": task["seed"], "training": training_record(result, wall),
+           "fleet": evaluate(library, result.q, task, config.rewards),
+           "table_sha256": hashlib.sha256(result.q.tobytes()).hexdigest()}
+    if task.get("escape"):
+        out["fleet_escape"] = evaluate(library, result.q, task, config.rewards, escape=task["escape"])
+    return out
 
 
 def _planned_job(library, task: dict) -> dict:
-    all_tasks = tasks.evaluation_tasks(library, task["robots"], task["first_run"] + task["n_runs"], task["books"],
-                                       task["seed"])[task["first_run"]:]
+    all_tasks = eval_tasks(library, task, task["robots"], task["first_run"] + task["n_runs"])[task["first_run"]:]
     out = [centralized.run_centralized_detailed(library, t, task["robots"], task["method"], budget_s=None,
                                                 max_nodes=task["cbs_nodes"], handover=task["handover"],
                                                 follow=task["follow"])
            for t in all_tasks]
     rec = _runs_record([o.run for o in out], MAX_FLEET_STEPS)
-    rec.update({"kind": "planned", "method": task["method"], "seed": task["seed"], "robots": task["robots"],
+    rec.update({"kind": "planned", "method": task.get("name", task["method"]), "seed": task["seed"],
+                "robots": task["robots"], "cbs_budget": task["cbs_nodes"],
                 "first_run": task["first_run"], "seconds": float(sum(o.stats.seconds for o in out)),
                 "cbs_calls": int(sum(o.stats.cbs_calls for o in out)),
                 "cbs_fallbacks": int(sum(o.stats.cbs_fallbacks for o in out))})
@@ -98,7 +132,7 @@ def _planned_job(library, task: dict) -> dict:
 
 
 def _bound_job(library, task: dict) -> dict:
-    ts = tasks.evaluation_tasks(library, task["robots"], task["runs"], task["books"], task["seed"])
+    ts = eval_tasks(library, task, task["robots"])
     return {"kind": "bound", "seed": task["seed"], "robots": task["robots"],
             "totals": [float(bound.lower_bound(library, t)) for t in ts]}
 
@@ -142,26 +176,33 @@ def job_list(args) -> list[dict]:
     """Every job of the study, longest first (so that the workers finish together)."""
     lib = args.library_map
     base = {"library_text": lib.to_text(), "library_name": lib.name, "books": args.books, "handover": args.handover}
+    # options at their defaults stay out of the jobs, so that the default run's job keys do not change
+    if args.eval_seed is not None:
+        base["eval_seed"] = args.eval_seed
+    if args.bay_order != "uniform":
+        base["bay_order"] = args.bay_order
     config = train_config(args).to_dict()
     out = []
     for s in args.seeds:
         out.append({**base, "kind": "learned", "method": "ql_cl_tl", "seed": s, "config": config,
                     "robots": args.robots, "runs": args.runs,
-                    "table_path": str(args.out / "tables" / f"seed_{s:02d}.npz")})
+                    "table_path": str(args.out / "tables" / f"seed_{s:02d}.npz"),
+                    **({"escape": ESCAPE_PROBABILITY} if args.livelock_rule == "escape" else {})})
     for s in args.seeds if not args.no_plain else ():
         for budget in PLAIN_CURVE:
             robots = args.robots if f"ql_plain_{budget}" in LEARNED else [n for n in args.robots if n == 1]
             out.append({**base, "kind": "learned", "method": f"ql_plain_{budget}", "seed": s, "budget": budget,
                         "config": config, "robots": robots or [1], "runs": args.runs})
     if not args.no_centralized:
+        planners = [("cbs", b) for b in args.cbs_budgets] + [("prioritized", None)]
         for n in sorted(args.robots, reverse=True):
-            for method in ("cbs", "prioritized"):
+            for method, budget in planners:
                 for s in args.seeds:
                     for first in range(0, args.runs, CHUNK_RUNS):
+                        extra = {"name": cbs_name(budget)} if method == "cbs" and cbs_name(budget) != "cbs" else {}
                         out.append({**base, "kind": "planned", "method": method, "seed": s, "robots": n,
                                     "first_run": first, "n_runs": min(CHUNK_RUNS, args.runs - first),
-                                    "cbs_nodes": args.cbs_nodes if method == "cbs" else None,
-                                    "follow": args.centralized_follow})
+                                    "cbs_nodes": budget, "follow": args.centralized_follow, **extra})
     for s in args.seeds:
         for n in args.robots:
             out.append({**base, "kind": "bound", "seed": s, "robots": n, "runs": args.runs})

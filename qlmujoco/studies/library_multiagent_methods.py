@@ -12,8 +12,10 @@ PLAIN_CURVE = (13_950, 27_900, 55_800, 83_700, 111_600, 139_500)
 EXTRA_PLAIN = 139_500
 LEARNED = ("ql_cl_tl", "ql_plain_13950", "ql_plain_27900", f"ql_plain_{EXTRA_PLAIN}")
 """The learned methods of Table 8 (the other budgets of `PLAIN_CURVE` appear in the curve only)."""
+ESCAPED = "ql_cl_tl_escape"
+"""Ours with the livelock escape rule (``--livelock-rule escape``): the same table on the same streams."""
 PLANNED = ("prioritized", "cbs")
-METHODS = LEARNED + PLANNED + ("lower_bound",)
+METHODS = LEARNED + (ESCAPED,) + PLANNED + ("lower_bound",)
 COMMON = ("ql_cl_tl",) + PLANNED
 """The methods whose jointly finished runs `table_common` compares on."""
 DISPLAY = {
@@ -21,6 +23,7 @@ DISPLAY = {
     "ql_plain_13950": "plain Q-learning, 13,950 episodes",
     "ql_plain_27900": "plain Q-learning, 27,900 episodes",
     f"ql_plain_{EXTRA_PLAIN}": "plain Q-learning, 139,500 episodes",
+    ESCAPED: "ours + livelock escape rule",
     "prioritized": "prioritized planning (centralized)",
     "cbs": "CBS (centralized)",
     "lower_bound": "lower bound (one robot, shortest legs)",
@@ -41,3 +44,52 @@ TABLE_6 = {  # method: (episodes, hours, success %)
     "ql_plain_13950": (13_950, 12.38, 85.0), "ql_plain_27900": (27_900, 23.98, 93.0), "ql_cl_tl": (13_950, 1.16, 100.0),
 }
 STAGE4_HOURS = 11.67
+
+DEFAULT_CBS_BUDGET = 50
+"""CBS's budget per assignment event (high-level expansions) whose records are named ``cbs``."""
+
+
+def cbs_name(budget: int | None) -> str:
+    """The method name of CBS with ``budget`` expansions per event: ``cbs`` at the default
+    budget, ``cbs_<budget>`` at the others (``--cbs-budgets``)."""
+    return "cbs" if budget in (None, DEFAULT_CBS_BUDGET) else f"cbs_{budget}"
+
+
+def curriculum_label(config: dict) -> str:
+    """What ran, for ours: ``ql_cl_tl (Tables 4-5)`` with the dissertation's budgets alone, else
+    ``ql_cl_tl`` plus every departure of ``config`` (`train.TrainConfig.to_dict`): the arrival
+    check, stage 4's multiple, the episode scale and the authors' options."""
+    parts = []
+    if config.get("certify"):
+        parts.append("arrival check")
+    if config.get("fleet_scale", 1.0) != 1.0:
+        parts.append(f"stage 4 x{config['fleet_scale']:g}")
+    if config.get("episode_scale", 1.0) != 1.0:
+        parts.append(f"episodes x{config['episode_scale']:g}")
+    if [list(v) for v in config.get("fleet_levels", [])] == [[2, 4, 5000], [3, 6, 3000], [4, 8, 2000]]:
+        parts.append("authors' stage-4 books")
+    if config.get("delivery_bootstrap", "next_book") != "next_book":
+        parts.append("authors' delivery bootstrap")
+    if config.get("distance", "channel") != "channel":
+        parts.append("stacked D_M")
+    if config.get("gamma", 0.9) != 0.9:
+        parts.append(f"gamma {config['gamma']:g}")
+    if config.get("rewards", {}).get("n_cells", 27.0) != 27.0:
+        parts.append(f"N_cells {config['rewards']['n_cells']:g}")
+    return "ql_cl_tl + " + " + ".join(parts) if parts else "ql_cl_tl (Tables 4-5)"
+
+
+def method_label(method: str, config: dict | None = None, episodes: int | None = None,
+                 cbs_budget: int | None = None) -> str:
+    """The label a record, table and figure show for ``method``: its configuration spelled out
+    (`curriculum_label` for ours; the episodes trained for plain Q-learning; CBS's budget)."""
+    if method in ("ql_cl_tl", ESCAPED):
+        label = curriculum_label(config or {})
+        return label + " + livelock escape" if method == ESCAPED else label
+    if method.startswith("ql_plain_fleet_"):
+        return f"plain QL with fleet episodes, {episodes or int(method.rsplit('_', 1)[1]):,} episodes"
+    if method.startswith("ql_plain_"):
+        return f"plain QL, {episodes or int(method.rsplit('_', 1)[1]):,} episodes"
+    if method == "cbs" or method.startswith("cbs_"):
+        return f"CBS, {cbs_budget or DEFAULT_CBS_BUDGET:,} expansions per event"
+    return {"prioritized": "prioritized planning", "lower_bound": "lower bound"}.get(method, method)

@@ -33,7 +33,8 @@ def mujoco_outputs(args, files: RunFiles) -> None:
 
     def runs_of(n, k=None):
         return [executor.run_policy(library, q, t, handover=args.handover)
-                for t in tasks.evaluation_tasks(library, n, k or args.runs, args.books, seed)]
+                for t in tasks.evaluation_tasks(library, n, k or args.runs, args.books, seed, eval_seed=args.eval_seed,
+                                                bay_order=args.bay_order)]
 
     if args.video is not None:
         runs = runs_of(3, 5)

@@ -53,12 +53,16 @@ def write_training(out: FilePath, training: dict, meta: dict, files: RunFiles) -
 
 
 def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: RunFiles) -> None:
-    """Success, steps per robot and eq. 3.7's efficiency against the fleet size, every method
-    (the mean over the seeds, ours with its min-max band), the published rows dashed."""
+    """Success, steps per robot and eq. 3.7's efficiency against the fleet size, every method by
+    its label (the mean over the seeds, ours with its min-max band), the published rows dashed;
+    success with its 95 % interval as error bars (Wilson's over the runs with one seed, Student's
+    t over the seeds with several)."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
     several = len(seeds) > 1
-    for i, method in enumerate(METHODS):
+    present = {r["method"] for r in records}
+    methods = list(METHODS) + sorted(present - set(METHODS) - {f"ql_plain_{b}" for b in PLAIN_CURVE})
+    for i, method in enumerate(methods):
         if several:
             rows = sorted((r for r in records if "seeds" in r and r["method"] == method), key=lambda r: r["robots"])
             get = lambda r, f: r[f"{f}_mean"]  # noqa: E731
@@ -69,9 +73,15 @@ def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: Ru
         if not rows:
             continue
         xs = np.array([r["robots"] for r in rows])
-        colour, label = f"C{i}", DISPLAY[method]
+        colour, label = f"C{i % 10}", rows[0].get("label", DISPLAY.get(method, method))
         if method != "lower_bound":
-            axes[0].plot(xs, [100 * get(r, "success_rate") for r in rows], "o-", color=colour, label=label, ms=4)
+            rate = np.array([100 * get(r, "success_rate") for r in rows])
+            lo_key, hi_key = (("success_rate_mean_ci_low", "success_rate_mean_ci_high") if several
+                              else ("success_ci_low", "success_ci_high"))
+            lo = np.array([100 * r.get(lo_key, np.nan) for r in rows], dtype=float)
+            hi = np.array([100 * r.get(hi_key, np.nan) for r in rows], dtype=float)
+            err = np.vstack([np.clip(rate - lo, 0, None), np.clip(hi - rate, 0, None)])
+            axes[0].errorbar(xs, rate, yerr=np.nan_to_num(err), fmt="o-", color=colour, label=label, ms=4, capsize=2)
         if method.startswith("ql_plain"):
             continue  # at the step cap nearly always (left panel): it would flatten the other two
         axes[1].plot(xs, [get(r, "steps_per_robot_all_runs") for r in rows], "o-", color=colour, label=label, ms=4)
@@ -90,7 +100,9 @@ def figure_steps(out: FilePath, records: list[dict], seeds: list[int], files: Ru
     pub = published_efficiency()
     axes[2].plot(list(pub), list(pub.values()), "k--", label="published (eq. 3.7 on Table 8)")
     what = f"mean over {len(seeds)} seeds" if several else f"seed {seeds[0]}"
-    axes[0].set(xlabel="robots", ylabel="streams finished (%)", title=f"success, 10 books per stream ({what})")
+    band = "t over the seeds" if several else "Wilson"
+    axes[0].set(xlabel="robots", ylabel="streams finished (%)",
+                title=f"success, 10 books per stream ({what}; bars: 95 % interval, {band})")
     axes[1].set(xlabel="robots", ylabel="steps per robot",
                 title=f"steps per robot: o all runs (unfinished robots at the {MAX_FLEET_STEPS}-step cap),\n"
                       f"x successful runs (where at least {MIN_SUCCESSFUL_RUNS} succeeded); plain QL left out")
@@ -114,15 +126,15 @@ def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
     for k, lv in enumerate(levels):
         repair = lv["phase"] == "repair"
         ax1.bar(k, lv["seconds"] * 1000, color="0.5" if repair else colours[lv["stage"]],
-                label="certificate: forced starts" if repair else STAGE_LABELS[lv["stage"]])
+                label="arrival check: forced starts" if repair else STAGE_LABELS[lv["stage"]])
     labels = [("X" if lv["phase"] == "repair" else lv["phase"][0].upper()) + str(lv["level"]) for lv in levels]
     ax1.set_xticks(range(len(levels)), labels, rotation=90, fontsize=5)
     ax1.set(ylabel="wall time (ms)", yscale="log",
             title="Figure 18: time per curriculum level", xlabel="level: R = Recognition, A = Augmentation, F = fleet "
-            "(Table 5), X = certificate round;\nnumber = curriculum level, 1 nearest the goal to 6 farthest")
+            "(Table 5), X = arrival-check round;\nnumber = curriculum level, 1 nearest the goal to 6 farthest")
     handles, names = ax1.get_legend_handles_labels()
     uniq = dict(zip(names, handles))
-    order = [n for n in list(STAGE_LABELS.values()) + ["certificate: forced starts"] if n in uniq]
+    order = [n for n in list(STAGE_LABELS.values()) + ["arrival check: forced starts"] if n in uniq]
     ax1.legend([uniq[n] for n in order], order, fontsize=7)
     offset = 0
     returns = tr["returns"]
@@ -133,7 +145,7 @@ def figure_training(out: FilePath, tr: dict, files: RunFiles) -> None:
             k = max(1, r.size // 20)
             smooth = np.convolve(r, np.ones(k) / k, mode="valid")
             repair = lv["phase"] == "repair"
-            label = "certificate: forced starts" if repair else STAGE_LABELS[lv["stage"]]
+            label = "arrival check: forced starts" if repair else STAGE_LABELS[lv["stage"]]
             ax2.plot(np.arange(offset, offset + smooth.size), smooth, color="0.5" if repair else colours[lv["stage"]],
                      lw=0.7, label=None if label in seen else label)
             seen.add(label)

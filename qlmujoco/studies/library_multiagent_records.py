@@ -8,7 +8,10 @@ import math
 
 import numpy as np
 
-from .library_multiagent_methods import COMMON, LEARNED, METHODS, MIN_SUCCESSFUL_RUNS, PLAIN_CURVE, PLANNED, PUBLISHED_SIZES, TABLE_8
+from qlmujoco.intervals import clipped, t_interval, wilson_interval
+
+from .library_multiagent_methods import (COMMON, ESCAPED, LEARNED, METHODS, MIN_SUCCESSFUL_RUNS, PLAIN_CURVE,
+                                         PUBLISHED_SIZES, TABLE_8, method_label)
 
 
 def _mean(values, ok=None) -> float:
@@ -18,10 +21,18 @@ def _mean(values, ok=None) -> float:
     return float(a.mean()) if a.size else float("nan")
 
 
+def _ci(values, ok=None) -> tuple[float, float]:
+    a = np.asarray(values, dtype=float)
+    return t_interval(a if ok is None else a[np.asarray(ok, dtype=bool)])
+
+
 def fleet_record(method: str, n: int, seed: int, runs: dict, seconds: float = float("nan")) -> dict:
     """One summary record from per-run lists (`_runs_record`): success over every run; steps and
     totals over the successful runs (NaN with fewer than `MIN_SUCCESSFUL_RUNS`) and over every run
-    (a robot not finished when its run ended counted at the step cap)."""
+    (a robot not finished when its run ended counted at the step cap). 95 % intervals: Wilson's
+    on the success rate (``success_ci_low``, ``success_ci_high``), Student's t over the runs on
+    the means (``<field>_ci_low``, ``_ci_high``). ``livelocks``: runs in which the greedy fleet
+    livelocked (`executor.find_livelock`; None where not measured, the planners)."""
     ok = np.asarray(runs["success"], dtype=bool)
     enough = ok.sum() >= min(MIN_SUCCESSFUL_RUNS, ok.size)
     reasons: dict[str, int] = {}
@@ -35,7 +46,21 @@ def fleet_record(method: str, n: int, seed: int, runs: dict, seconds: float = fl
             "total_steps": _mean(runs["total_steps"], ok) if enough else float("nan"),
             "total_steps_all_runs": _mean(runs["total_steps_all"]),
             "makespan": _mean(runs["makespan"], ok) if enough else float("nan"),
-            "failures": reasons, "seconds": seconds}
+            "failures": reasons, "seconds": seconds, **_intervals(runs, ok, enough),
+            "livelocks": int(np.sum(runs["livelock"])) if "livelock" in runs else None,
+            **({"escapes": int(np.sum(runs["escapes"]))} if "escapes" in runs and np.sum(runs["escapes"]) else {})}
+
+
+def _intervals(runs: dict, ok: np.ndarray, enough: bool) -> dict:
+    """The 95 % intervals of `fleet_record`."""
+    nan2 = (float("nan"), float("nan"))
+    out = dict(zip(("success_ci_low", "success_ci_high"), wilson_interval(int(ok.sum()), int(ok.size))))
+    for field, key, over_ok in (("steps_per_robot", "steps_per_robot", True),
+                                ("steps_per_robot_all_runs", "steps_per_robot_all", False),
+                                ("total_steps", "total_steps", True), ("total_steps_all_runs", "total_steps_all", False)):
+        low, high = (_ci(runs[key], ok) if enough else nan2) if over_ok else _ci(runs[key])
+        out[f"{field}_ci_low"], out[f"{field}_ci_high"] = low, high
+    return out
 
 
 def build_records(args, results: list[dict]) -> tuple[list[dict], dict]:
@@ -49,6 +74,8 @@ def build_records(args, results: list[dict]) -> tuple[list[dict], dict]:
             training.setdefault(r["seed"], {})[r["method"]] = r["training"]
             for n, runs in r["fleet"].items():
                 per[(r["seed"], r["method"], int(n))] = runs
+            for n, runs in r.get("fleet_escape", {}).items():
+                per[(r["seed"], ESCAPED, int(n))] = runs
         elif r["kind"] == "planned":
             planned.setdefault((r["seed"], r["method"], r["robots"]), []).append(r)
         else:
@@ -57,16 +84,17 @@ def build_records(args, results: list[dict]) -> tuple[list[dict], dict]:
     for s in args.seeds:
         for n in args.robots:
             rows = []
-            for m in LEARNED + tuple(f"ql_plain_{b}" for b in PLAIN_CURVE if f"ql_plain_{b}" not in LEARNED):
+            for m in LEARNED + (ESCAPED,) + tuple(f"ql_plain_{b}" for b in PLAIN_CURVE if f"ql_plain_{b}" not in LEARNED):
                 if (s, m, n) in per:
                     rows.append((fleet_record(m, n, s, per[(s, m, n)]), per[(s, m, n)]))
-            for m in PLANNED:
+            for m in planned_names(planned):
                 blocks = sorted(planned.get((s, m, n), []), key=lambda b: b["first_run"])
                 if blocks:
                     runs = {k: sum((b[k] for b in blocks), []) for k in blocks[0] if isinstance(blocks[0][k], list)}
                     rec = fleet_record(m, n, s, runs, seconds=sum(b["seconds"] for b in blocks))
                     calls = sum(b["cbs_calls"] for b in blocks)
                     rec["cbs_fallback_share"] = sum(b["cbs_fallbacks"] for b in blocks) / calls if calls else None
+                    rec["cbs_budget"] = blocks[0].get("cbs_budget")
                     rows.append((rec, runs))
             if (s, n) in bounds:
                 totals = bounds[(s, n)]
@@ -78,9 +106,33 @@ def build_records(args, results: list[dict]) -> tuple[list[dict], dict]:
             add_common(rows)
             records += [rec for rec, _ in rows]
     add_efficiency(records)
+    for rec in records:
+        add_provenance(rec, training.get(rec["seed"], {}), args)
     if len(args.seeds) > 1:
         records += aggregate(records, args.seeds)
     return records, training
+
+
+def planned_names(planned: dict) -> list[str]:
+    """The centralized methods present (``prioritized``, ``cbs``, ``cbs_<budget>``, ...), in a fixed order."""
+    names = {m for _, m, _ in planned}
+    return sorted(names, key=lambda m: (m != "prioritized", not m.startswith("cbs"),
+                                        int(m.split("_")[1]) if m.startswith("cbs_") else 0, m))
+
+
+def add_provenance(rec: dict, training: dict, args) -> None:
+    """``label`` (what ran, `method_label`), ``training_episodes`` and ``training_seconds`` (every
+    episode and second of the table's training: curriculum, stage 4, arrival-check repairs; 0 for
+    the planners and the bound), ``eval_seed`` (None: the training seed's streams) and
+    ``bay_order``."""
+    base = rec["method"] if rec["method"] != ESCAPED else "ql_cl_tl"
+    tr = training.get(base)
+    rec["label"] = method_label(rec["method"], (tr or {}).get("config"), (tr or {}).get("episodes"),
+                                rec.get("cbs_budget"))
+    rec["training_episodes"] = int(tr["episodes"]) if tr else 0
+    rec["training_seconds"] = float(tr["total_seconds"]) if tr else 0.0
+    rec["eval_seed"] = getattr(args, "eval_seed", None)
+    rec["bay_order"] = getattr(args, "bay_order", "uniform")
 
 
 def add_common(rows: list[tuple[dict, dict]]) -> None:
@@ -143,8 +195,27 @@ def aggregate(records: list[dict], seeds: list[int]) -> list[dict]:
             v = v[np.isfinite(v)]
             rec[f"{f}_mean"], rec[f"{f}_min"], rec[f"{f}_max"] = ((float(v.mean()), float(v.min()), float(v.max()))
                                                                    if v.size else (float("nan"),) * 3)
+        add_seed_intervals(rec, rows)
         out.append(rec)
     return out
+
+
+def add_seed_intervals(rec: dict, rows: list[dict]) -> None:
+    """The aggregate's 95 % intervals: Student's t over the seeds on each `AGGREGATED` mean
+    (``<field>_mean_ci_low``, ``_high``; rates cut to [0, 1]), which carries the spread between
+    training seeds, and Wilson's on the seeds' runs pooled (``success_pooled_ci_low``, ``_high``),
+    which does not; and the rows' label and mean training episodes and seconds."""
+    for f in AGGREGATED:
+        ci = t_interval([r[f] for r in rows])
+        rec[f"{f}_mean_ci_low"], rec[f"{f}_mean_ci_high"] = clipped(ci) if f == "success_rate" else ci
+    rec["success_pooled_ci_low"], rec["success_pooled_ci_high"] = wilson_interval(
+        sum(r["successful_runs"] for r in rows), sum(r["runs"] for r in rows))
+    if all("label" in r for r in rows):
+        rec["label"] = rows[0]["label"]
+        rec["training_episodes_mean"] = float(np.mean([r["training_episodes"] for r in rows]))
+        rec["training_seconds_mean"] = float(np.mean([r["training_seconds"] for r in rows]))
+    if all(r.get("livelocks") is not None for r in rows):
+        rec["livelocks"] = int(sum(r["livelocks"] for r in rows))
 
 
 def published_efficiency() -> dict[int, float]:

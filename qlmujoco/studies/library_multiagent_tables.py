@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from .library_multiagent_methods import METHODS, PLAIN_CURVE, STAGE4_HOURS, TABLE_6, TABLE_8, TABLE_8_QL
+from .library_multiagent_methods import ESCAPED, METHODS, PLAIN_CURVE, STAGE4_HOURS, TABLE_6, TABLE_8, TABLE_8_QL
 from .library_multiagent_records import published_efficiency
 
 
@@ -18,22 +18,72 @@ def _pct(v, width=7) -> str:
     return f"{'-':>{width}}" if v is None or not math.isfinite(v) else f"{100 * v:{width - 1}.0f}%"
 
 
+def _order(method: str) -> tuple:
+    """Table rows: `METHODS` in their order, the others (``cbs_<budget>``, ...) after them."""
+    return (METHODS.index(method) if method in METHODS else len(METHODS), method)
+
+
+def _ci(r: dict, low: str = "success_ci_low", high: str = "success_ci_high") -> str:
+    """A rate's 95 % interval in points, ``lo-hi``."""
+    a, b = r.get(low), r.get(high)
+    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)):
+        return "-"
+    return f"{100 * a:.0f}-{100 * b:.0f}"
+
+
 def table_8(records: list[dict], seed: int) -> str:
-    """Table 8 of one seed: every method, published values beside ours."""
+    """Table 8 of one seed: every method by its label (what ran), success with its 95 % Wilson
+    interval, published values beside ours."""
     pub_e = published_efficiency()
-    lines = [f"{'robots':>6} {'method':16s} {'success':>7} {'steps/robot':>11} {'all runs':>8} {'total':>8} {'E norm':>6}"
-             f"   {'published: success':>18} {'steps':>7} {'total':>7} {'E norm':>6}"]
-    rows = sorted((r for r in records if r.get("seed") == seed and r["method"] in METHODS),
-                  key=lambda r: (r["robots"], METHODS.index(r["method"])))
+    rows = sorted((r for r in records if r.get("seed") == seed and r["method"] not in _CURVE_ONLY),
+                  key=lambda r: (r["robots"], _order(r["method"])))
+    width = max([16] + [len(r.get("label", r["method"])) for r in rows])
+    lines = [f"{'robots':>6} {'method':{width}s} {'success':>7} {'95 % CI':>7} {'steps/robot':>11} {'all runs':>8}"
+             f" {'total':>8} {'E norm':>6}   {'published: success':>18} {'steps':>7} {'total':>7} {'E norm':>6}"]
     for r in rows:
         pub = TABLE_8.get(r["robots"]) if r["method"] == "ql_cl_tl" else (
             TABLE_8_QL.get(r["method"]) if r["robots"] == 1 else None)
         right = f"   {pub[2]:17.0f}% {pub[0]:7.2f} {pub[1]:7.2f}" if pub else ""
         if pub and r["method"] == "ql_cl_tl":
             right += f" {pub_e[r['robots']]:6.2f}"
-        lines.append(f"{r['robots']:6d} {r['method']:16s} {_pct(r['success_rate'])} {_f(r['steps_per_robot'], 2, 11)}"
+        lines.append(f"{r['robots']:6d} {r.get('label', r['method']):{width}s} {_pct(r['success_rate'])} {_ci(r):>7}"
+                     f" {_f(r['steps_per_robot'], 2, 11)}"
                      f" {_f(r['steps_per_robot_all_runs'], 2, 8)} {_f(r['total_steps'], 2, 8)}"
                      f" {_f(r['efficiency_normalized'], 2, 6)}{right}")
+    return "\n".join(lines)
+
+
+_CURVE_ONLY = tuple(f"ql_plain_{b}" for b in PLAIN_CURVE if f"ql_plain_{b}" not in METHODS)
+"""Plain Q-learning budgets shown in its curve only (`table_plain_curve`)."""
+
+
+def table_livelocks(records: list[dict]) -> str:
+    """Per seed and fleet size: runs of ours that livelocked, and success without and with the
+    escape rule (when it ran) on the same streams."""
+    by = {(r["method"], r["robots"], r.get("seed")): r for r in records if "seed" in r}
+    keys = sorted({(n, s) for m, n, s in by if m == "ql_cl_tl"}, key=lambda k: (k[1], k[0]))
+    lines = [f"{'seed':>4} {'robots':>6} {'runs':>5} {'livelocked':>10} {'success':>8} {'95 % CI':>8}"
+             f" | {'escape rule: success':>20} {'95 % CI':>8} {'livelocked':>10} {'escape steps':>12}"]
+    for n, s in keys:
+        r, e = by[("ql_cl_tl", n, s)], by.get((ESCAPED, n, s))
+        right = (f" | {_pct(e['success_rate'], 20)} {_ci(e):>8} {e['livelocks']:10d} {e.get('escapes', 0):12d}"
+                 if e else " | (not run: --livelock-rule escape)")
+        lines.append(f"{s:4d} {n:6d} {r['runs']:5d} {r['livelocks'] if r['livelocks'] is not None else '-':>10}"
+                     f" {_pct(r['success_rate'], 8)} {_ci(r):>8}{right}")
+    return "\n".join(lines)
+
+
+def table_cbs_budgets(records: list[dict]) -> str:
+    """Per seed and fleet size, each CBS budget: success, total steps over the successful runs and
+    over every run, the share of assignment events that fell back to prioritized planning."""
+    rows = sorted((r for r in records if "seed" in r and r.get("cbs_budget") is not None),
+                  key=lambda r: (r["seed"], r["robots"], r["cbs_budget"]))
+    lines = [f"{'seed':>4} {'robots':>6} {'budget':>7} {'success':>8} {'total':>8} {'all runs':>8} {'fallbacks':>9}"]
+    for r in rows:
+        fb = r.get("cbs_fallback_share")
+        lines.append(f"{r['seed']:4d} {r['robots']:6d} {r['cbs_budget']:7,d} {_pct(r['success_rate'], 8)}"
+                     f" {_f(r['total_steps'], 1, 8)} {_f(r['total_steps_all_runs'], 1, 8)}"
+                     f" {_pct(fb, 9) if fb is not None else '-':>9}")
     return "\n".join(lines)
 
 
@@ -89,7 +139,7 @@ def table_6(training: dict, records: list[dict], seed: int) -> str:
                  f" {STAGE4_HOURS * 3600 / max(ours['stage_4_seconds'], 1e-9):9.0f}x   (Table 5: 10,000 episodes)")
     if ours.get("not_arriving"):
         eps = sum(r["episodes"] for r in ours["repairs"])
-        lines.append(f"{'ours certificate':16s} {eps:9,d} {ours['certificate_seconds']:9.2f} {'-':>13}"
+        lines.append(f"{'arrival check':16s} {eps:9,d} {ours['certificate_seconds']:9.2f} {'-':>13}"
                      f" {'':9s}   (checks {ours['check_seconds']:.1f} s; beyond Tables 4 and 5)")
     return "\n".join(lines)
 
@@ -126,7 +176,7 @@ def table_7(training: dict, seed: int, n_states_: int) -> str:
 
 
 def table_certificate(training: dict) -> str:
-    """The certificate's counts per seed: single-robot states and two-robot encounters that never
+    """The arrival check's counts per seed: single-robot states and two-robot encounters that never
     arrive, after each stage's training (before its repair) and at the end."""
     lines = [f"{'seed':>4} {'after stage':>11}  {'single robot: to bay / carry / return (before repair -> after)':62s}"
              f" {'encounters (before -> after)':>28}"]
@@ -143,4 +193,4 @@ def table_certificate(training: dict) -> str:
             f = tr["not_arriving_final"]
             lines.append(f"{s:4d} {'final':>11}  {f['total']} of {tr['single_robot_states']:,} single-robot states and"
                          f" {f['encounters']} of {tr['encounters']:,} encounters never arrive")
-    return "\n".join(lines) if len(lines) > 1 else "(no certificate: --no-certify)"
+    return "\n".join(lines) if len(lines) > 1 else "(no arrival check: --no-certify)"
