@@ -242,6 +242,19 @@ def test_report_lays_the_fleet_out_as_table_8(tiny_run):
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     assert cells[2] == f"{100 * agg['success_rate_mean']:.0f} ({100 * agg['success_rate_min']:.0f}-"\
                        f"{100 * agg['success_rate_max']:.0f})"
-    assert cells[3] == "100" and cells[7] == "236.08" and cells[9] == "236.08"  # Table 8, one robot
-    assert cells[4] == ("reached" if agg["success_rate_mean"] == 1 else f"**-{100 - 100 * agg['success_rate_mean']:.0f} points**")
+    assert cells[1] == agg["label"] and cells[1].startswith("ql_cl_tl + arrival check")  # what ran
+    assert cells[3] == f"{100 * agg['success_rate_mean_ci_low']:.0f}-{100 * agg['success_rate_mean_ci_high']:.0f}"
+    assert cells[4] == "100" and cells[8] == "236.08" and cells[10] == "236.08"  # Table 8, one robot
+    high = 100 * agg["success_rate_mean_ci_high"]
+    assert cells[5] == ("within" if high >= 100 else f"**above ours by {100 - high:.1f} points**")
     assert "## Table 8" in report.build_report(out.parent)
+
+
+def test_the_reports_verdict_compares_with_the_interval_both_ways():
+    from qlmujoco.studies.report import _fleet_verdict
+
+    assert _fleet_verdict(94.0, 0.90, 0.97) == "within"
+    assert _fleet_verdict(94.0, 0.80, 0.92) == "**above ours by 2.0 points**"  # published above: not reached
+    assert _fleet_verdict(94.0, 0.96, 0.99) == "below ours by 2.0 points"  # we are above the published rate
+    assert _fleet_verdict(94.0, 0.94, 0.99) == "within"  # on the edge counts as within
+    assert _fleet_verdict(None, 0.9, 1.0) == "-" and _fleet_verdict(94.0, float("nan"), 1.0) == "-"

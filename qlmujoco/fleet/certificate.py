@@ -1,4 +1,10 @@
-"""A convergence certificate for the shared fleet table: does its greedy policy arrive?
+"""The arrival check of the shared fleet table: does its greedy policy arrive?
+
+(Called the "convergence certificate" before: it certifies neither that the table converged nor
+that a fleet run ends. It checks that the greedy policy arrives from the listed single-robot
+states and from head-on two-robot encounters; it does not see several robots oscillating
+together, the failures that remain at 9 robots: `executor.find_livelock` counts those in every
+evaluation run. The module keeps its name for its command, ``python -m qlmujoco.fleet.certificate``.)
 
 The fleet's counterpart of chapter 2's convergence checks (Algorithm 2: greedy rollouts from
 every start state, the ones that fail become the next episodes' forced starts). Two checks, both
@@ -13,7 +19,7 @@ deterministic (greedy policy, no exploration), both on the rules of `kernels`:
   policy on one stage visits at most ``n_nodes`` distinct nodes, so one that has not arrived
   after ``n_nodes`` moves never does (it waits forever or cycles): the check is exact, not a
   step cap. With no state left, every leg of a lone robot's book stream ends (each starts from
-  a certified state), so it fails only if its legs together pass the step cap.
+  a checked state), so it fails only if its legs together pass the step cap.
 * **Two-robot encounters** (`encounter_check`): two robots meeting head-on across every move of
   the library. For each edge ``{u, v}`` of the graph (channel rides included), the robot on
   ``u`` takes every task for which ``v`` is nearer its goal than ``u`` (TO_BAY to a bay, CARRY
@@ -310,7 +316,7 @@ def goal_distance_moves(library: Library, rows: np.ndarray) -> np.ndarray:
 
 
 def single_robot_check(library: Library, q: np.ndarray, rows: np.ndarray | None = None) -> SingleCheck:
-    """The single-robot certificate (module doc) of table ``q`` over ``rows`` (default: all)."""
+    """The single-robot arrival check (module doc) of table ``q`` over ``rows`` (default: all)."""
     rows = single_robot_rows(library) if rows is None else np.ascontiguousarray(rows, dtype=np.int64)
     steps = greedy_steps(_greedy(library, q), library.next_node, library.bay_nodes, library.delivery_nodes,
                          _kind(library), rows)
@@ -338,7 +344,7 @@ class EncounterCheck:
 
 
 def encounter_check(library: Library, q: np.ndarray, rows: np.ndarray | None = None) -> EncounterCheck:
-    """The two-robot certificate (module doc) of table ``q`` over ``rows`` (default: all)."""
+    """The two-robot arrival check (module doc) of table ``q`` over ``rows`` (default: all)."""
     rows = encounters(library) if rows is None else np.ascontiguousarray(rows)
     steps = encounter_outcomes(_greedy(library, q), library.next_node, library.bay_nodes, library.delivery_nodes,
                                _kind(library), rows)

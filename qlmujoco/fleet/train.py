@@ -37,7 +37,7 @@ RULES (what the text leaves open, chosen here):
    starts from a uniform (node, bay, delivery point, stage) and runs until the robot is back
    at a bay (one book), at most 500 steps; epsilon by eq. 3.6 from 1.0 to 0.1 over the whole budget.
 7. - 9. (`rules` RULES 7 to 9.)
-10. The convergence certificate (`certificate`; ``TrainConfig.certify``, a departure: training
+10. The arrival check (`certificate`, formerly called the convergence certificate; ``TrainConfig.certify``, a departure: training
     beyond Tables 4 and 5, its time in ``training.json``). After stages 1, 2 and 3: the greedy
     rollout from every single-robot state of the task stages trained so far (carrying after 1,
     also to-bay after 2, also returning after 3); each state that never arrives is a forced
@@ -48,14 +48,14 @@ RULES (what the text leaves open, chosen here):
     the repaired values, as T8 copied the unrepaired ones); then every two-robot head-on
     encounter (`certificate.encounters`): each that fails is a forced start of
     `ENCOUNTER_EPISODES_PER_STATE` two-robot episodes (epsilon 0.2, stage 4's; each robot
-    finishes its book and returns; only states with a robot around learn, so the certified
+    finishes its book and returns; only states with a robot around learn, so the checked
     single-robot part stays as it is), `ENCOUNTER_SUBSET_ROUNDS` rounds on the failing ones
     between checks of all of them, at most `ENCOUNTER_FULL_CHECKS` such checks. The counts
     before and after each stage's repair go to ``TrainedFleet.certificate`` (``not_arriving``
     per stage, ``not_arriving_final``).
 11. Stage 4 runs Table 5's levels with `FLEET_SCALE` (10) times its epochs: 50,000, 30,000 and
     20,000 episodes (a departure, ``TrainConfig.fleet_scale``; 1 is Table 5's budget). With
-    Table 5's budget and the certificate, stage 4 leaves more encounters to repair (README).
+    Table 5's budget and the arrival check, stage 4 leaves more encounters to repair (README).
 12. A delivery in a stage-4 episode bootstraps from the robot's next state, that of its next
     book (TO_BAY), as the queue rule has it; the authors' ``multi_agent.step_agents`` learns
     from the returning state (their ``env.step`` returns flag 2) before it swaps in the next
@@ -110,7 +110,7 @@ class TrainConfig:
         fleet_levels: stage 4's (robots, books, epochs), Table 5.
         fleet_scale: multiplies stage 4's epochs on top of ``episode_scale`` (RULES 11; 1.0 is
             Table 5's budget).
-        certify: run the convergence certificate after every stage and train from its failing
+        certify: run the arrival check after every stage and train from its failing
             states (RULES 10); False gives the dissertation's budgets alone.
         encounter_sample: check and repair a seeded sample of this many two-robot encounters
             instead of all of them (None: all; for tests and quick runs).
@@ -178,10 +178,10 @@ class TrainedFleet:
     Attributes:
         levels: the curriculum's levels (45 for stages 1 to 4).
         phase_visited: (phase name, distinct states visited in all its levels), Table 7's columns.
-        repairs: the certificate's forced-start training runs (RULES 10), in order.
-        certificate: `certificate` counts after every stage (``not_arriving``), at the end
+        repairs: the arrival check's forced-start training runs (RULES 10), in order.
+        certificate: the arrival check's counts (`certificate`) after every stage (``not_arriving``), at the end
             (``not_arriving_final``) and each check (``checks``); empty without ``certify``.
-        check_seconds: wall time of the certificate's checks, s.
+        check_seconds: wall time of the arrival check's checks, s.
     """
 
     q: np.ndarray
@@ -204,7 +204,7 @@ class TrainedFleet:
 
     @property
     def repair_seconds(self) -> float:
-        """Wall time of the certificate: its checks and its forced-start episodes, s."""
+        """Wall time of the arrival check: its checks and its forced-start episodes, s."""
         return float(sum(r.seconds for r in self.repairs)) + self.check_seconds
 
     @property
@@ -281,7 +281,7 @@ def _pool(library: Library, goals: list[tuple[np.ndarray, int, int, int]], level
 
 
 class _Trainer:
-    """Runs levels, transfers and the certificate on one table, one random stream and one visited set."""
+    """Runs levels, transfers and the arrival check on one table, one random stream and one visited set."""
 
     def __init__(self, library: Library, config: TrainConfig, seed: int):
         self.library = library
@@ -337,7 +337,7 @@ class _Trainer:
     def transfer(self, name: str, source: np.ndarray, target: np.ndarray) -> None:
         self.transfers.append((name, transfer(self.q, source, target)))
 
-    # -- the certificate (RULES 10) -------------------------------------------------------------
+    # -- the arrival check (RULES 10) -----------------------------------------------------------
     def encounter_rows(self) -> np.ndarray:
         if self._encounters is None:
             self._encounters = certificate.encounters(self.library, self.config.encounter_sample)
@@ -375,7 +375,7 @@ class _Trainer:
 
     def repair_encounters(self, failing: np.ndarray, rnd: int) -> None:
         """Two-robot episodes from the failing encounters, learning the states with a robot around
-        (the certified single-robot part of the table stays as it is)."""
+        (the checked single-robot part of the table stays as it is)."""
         episodes = max(MIN_REPAIR_EPISODES, ENCOUNTER_EPISODES_PER_STATE * failing.shape[0])
         returns = np.zeros(episodes, dtype=np.float64)
         seen = np.zeros_like(self.visited)
@@ -413,7 +413,7 @@ class _Trainer:
         return check.not_arriving()
 
     def certify(self, stage: int) -> None:
-        """The certificate after ``stage`` (module doc, RULES 10); records ``not_arriving``."""
+        """The arrival check after ``stage`` (module doc, RULES 10); records ``not_arriving``."""
         task_stages = {1: (CARRY,), 2: (CARRY, TO_BAY), 3: (CARRY, TO_BAY, RETURN)}.get(stage, (CARRY, TO_BAY, RETURN))
         t_check, n_rep = self.check_seconds, len(self.repairs)
         before = self._single().not_arriving()
@@ -464,7 +464,7 @@ def _recognition_delivery(library: Library) -> dict[int, int]:
 def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed: int = 0,
                      stages: tuple[int, ...] = (1, 2, 3, 4)) -> TrainedFleet:
     """Stages 1 to 4 of section 3.3 (module doc and RULES) on one shared table, each followed by
-    the certificate and its forced-start training with ``config.certify`` (RULES 10)."""
+    the arrival check and its forced-start training with ``config.certify`` (RULES 10)."""
     _check_training(library, config, seed, fleet_levels=4 in stages)
     if not set(stages) <= {1, 2, 3, 4}:
         raise ValueError(f"stages must be drawn from 1, 2, 3, 4, got {tuple(stages)}")

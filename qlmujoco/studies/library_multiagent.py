@@ -1,7 +1,7 @@
 """Dissertation chapter 3: many robots in the two-floor library, Tables 6 to 8 and Figures 18 and 19.
 
 For each training seed (``--seeds``, default 0) trains the shared Q-table with curriculum and
-transfer learning (stages 1 to 4) and the convergence certificate (`qlmujoco.fleet.certificate`),
+transfer learning (stages 1 to 4) and the arrival check (`qlmujoco.fleet.certificate`),
 and plain Q-learning at Table 6's budgets and beyond (its success-vs-episodes curve), then serves
 100 seeded streams of 10 books with 1 to 9, 12 and 16 robots by every method: ``ql_cl_tl`` (ours),
 ``ql_plain_13950``, ``ql_plain_27900``, ``ql_plain_139500``, the centralized ``prioritized`` and
@@ -10,12 +10,25 @@ fleet size of a seed serves the same ones.
 
 Prints Table 8 per seed with the published values beside ours, the mean, min and max over the
 seeds, eq. 3.7's efficiency (Figure 19), Table 6's training times, Table 7's visited states, the
-certificate's counts and plain Q-learning's curve; writes ``--out`` (default
+arrival check's counts, the livelocks and plain Q-learning's curve; writes ``--out`` (default
 ``results/library_multiagent/``): ``summary.csv``, ``summary.json`` (one record per seed, method
 and fleet size, and with several seeds one aggregate record per method and size),
 ``training.json``, ``training_returns.npz``, ``tables/seed_NN.npz`` (ours), ``runs.jsonl`` (the
 record store ``--resume`` continues) and the figures ``steps_and_efficiency.png``,
 ``training.png``, ``plain_ql.png``.
+
+Every record says what ran (``label``: ``ql_cl_tl + arrival check + stage 4 x10`` for the
+default, ``ql_cl_tl (Tables 4-5)`` with ``--fleet-scale 1 --no-certify``) and carries its
+``training_episodes`` and ``training_seconds`` (every episode: curriculum, stage 4, the arrival
+check's repairs), 95 % intervals (``success_ci_low`` / ``_high``, Wilson's; ``<mean>_ci_low`` /
+``_high``, Student's t over the runs; aggregates over seeds: t over the seeds), ``livelocks``
+(runs of the greedy fleet in which a joint state repeated with no event in between,
+`qlmujoco.fleet.executor.find_livelock`), ``eval_seed`` and ``bay_order``. ``--eval-seed N``
+serves streams drawn from N, apart from every training seed's (the same streams for every seed);
+``--bay-order authors`` the authors' fixed bay order; ``--livelock-rule escape`` adds
+``ql_cl_tl_escape``, the same table with the escape rule on the same streams;
+``--cbs-budgets 50 500 5000`` one CBS method per budget (``cbs``, ``cbs_500``, ``cbs_5000``;
+records carry ``cbs_budget`` and ``cbs_fallback_share``).
 
 Every training and evaluation job runs through `qlmujoco.store.compute` (``--jobs`` worker
 processes, or ``--backend ray``), so an interrupted run loses nothing that finished.

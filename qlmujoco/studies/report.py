@@ -618,10 +618,12 @@ def _pct(v) -> str:
 
 
 def fleet_table(summary: dict) -> str:
-    """Table 8 with the published "Ours" and QL rows beside ours: success over every run (mean,
-    min and max over the seeds when there are several), steps per robot over the successful runs
-    and over every run, total steps, eq. 3.7's normalised efficiency, and the centralized
-    planners' success and totals; a verdict per success rate (reached, or the shortfall)."""
+    """Table 8 with the published "Ours" and QL rows beside ours: success over every run with its
+    95 % interval (Wilson's over the runs with one seed, Student's t over the seeds with several;
+    mean, min and max over the seeds then), steps per robot over the successful runs and over
+    every run, total steps, eq. 3.7's normalised efficiency, and the centralized planners' success
+    and totals; every method by its label (what ran), and a verdict per published success rate
+    against the interval: above it, within it, or below it (by how many points)."""
     from .library_multiagent import TABLE_8, TABLE_8_QL, published_efficiency
 
     meta, records = summary["meta"], summary["records"]
@@ -631,21 +633,29 @@ def fleet_table(summary: dict) -> str:
     if several:
         rows = {(r["method"], r["robots"]): r for r in records if "seeds" in r}
         get = lambda r, f: r.get(f"{f}_mean")  # noqa: E731
+        ci = ("success_rate_mean_ci_low", "success_rate_mean_ci_high")
     else:
         rows = {(r["method"], r["robots"]): r for r in records if r.get("seed") == seeds[0]}
         get = lambda r, f: r.get(f)  # noqa: E731
+        ci = ("success_ci_low", "success_ci_high")
     pub_e = published_efficiency()
     published = meta.get("library") == "library_2floor"  # Table 8 is of the dissertation's library only
     spread = " (min-max)" if several else ""
+    streams = (f"fresh streams of evaluation seed {meta['eval_seed']}" if meta.get("eval_seed") is not None
+               else "each seed's own streams")
     lines = [f"Seeds {seeds} ({'mean over them' if several else 'one seed'}), {meta['runs']} streams of "
-             f"{meta['books']} books per fleet size and seed, hand-over rule `{meta.get('handover') or 'ours'}`. "
-             "Success over every run; steps and totals over the successful runs ('-' with fewer than 10), and "
-             "steps over every run with an unfinished robot counted at the 500-step cap." + note, "",
-             f"| robots | method | success %{spread} | **pub. success %** | success vs pub. | steps/robot | "
-             "all runs | **pub. steps** | total | **pub. total** | E norm | **pub. E norm** |", "|" + " --- |" * 12]
+             f"{meta['books']} books per fleet size and seed ({streams}), hand-over rule "
+             f"`{meta.get('handover') or 'ours'}`. Success over every run with its 95 % interval "
+             f"({'t over the seeds' if several else 'Wilson'}); steps and totals over the successful runs ('-' with "
+             "fewer than 10), and steps over every run with an unfinished robot counted at the 500-step cap." + note, "",
+             f"| robots | method | success %{spread} | 95 % interval | **pub. success %** | pub. vs interval | "
+             "steps/robot | all runs | **pub. steps** | total | **pub. total** | E norm | **pub. E norm** |",
+             "|" + " --- |" * 13]
     sizes = sorted({n for _, n in rows})
+    methods = ["ql_cl_tl", "ql_cl_tl_escape", "ql_plain_13950", "ql_plain_27900", "prioritized", "cbs"] + sorted(
+        {m for m, _ in rows if m.startswith("cbs_")})
     for n in sizes:
-        for method in ("ql_cl_tl", "ql_plain_13950", "ql_plain_27900", "prioritized", "cbs"):
+        for method in methods:
             r = rows.get((method, n))
             if r is None or (method.startswith("ql_plain") and n != 1):
                 continue
@@ -653,23 +663,35 @@ def fleet_table(summary: dict) -> str:
                    ) if published else None
             rate = get(r, "success_rate")
             rng = (f" ({_pct(r.get('success_rate_min'))}-{_pct(r.get('success_rate_max'))})" if several else "")
-            if pub and rate is not None and math.isfinite(rate):
-                short = pub[2] - 100 * rate
-                verdict = "reached" if short <= 1e-9 else f"**-{short:.0f} points**"
-            else:
-                verdict = "-"
+            low, high = r.get(ci[0]), r.get(ci[1])
+            interval = f"{_pct(low)}-{_pct(high)}" if low is not None and high is not None else "-"
+            verdict = _fleet_verdict(pub[2] if pub else None, low, high)
             e_pub = _f(pub_e.get(n)) if method == "ql_cl_tl" and pub else "-"
-            lines.append(f"| {n} | {method} | {_pct(rate)}{rng} | {_f(pub[2], 0) if pub else '-'} | {verdict} | "
+            lines.append(f"| {n} | {r.get('label', method)} | {_pct(rate)}{rng} | {interval} | "
+                         f"{_f(pub[2], 0) if pub else '-'} | {verdict} | "
                          f"{_f(get(r, 'steps_per_robot'))} | {_f(get(r, 'steps_per_robot_all_runs'))} | "
                          f"{_f(pub[0]) if pub else '-'} | {_f(get(r, 'total_steps'))} | {_f(pub[1]) if pub else '-'} | "
                          f"{_f(get(r, 'efficiency_normalized'))} | {e_pub} |")
     cert = meta.get("certificate") or {}
     if any(cert.values()):
-        lines += ["", "Convergence certificate at the end of training (states and two-robot encounters whose greedy "
+        lines += ["", "Arrival check at the end of training (states and two-robot encounters whose greedy "
                   "policy never arrives): " + "; ".join(
                       f"seed {s}: {c.get('total')} single-robot states, {c.get('encounters')} encounters"
                       for s, c in cert.items() if c) + "."]
     return "\n".join(lines)
+
+
+def _fleet_verdict(published: float | None, low: float | None, high: float | None) -> str:
+    """Where a published success rate (%) lies against our 95 % interval (rates 0 to 1): ``within``,
+    ``above ours by N points`` (the published rate exceeds our interval: not reached) or ``below
+    ours by N points`` (we exceed it); ``-`` without both."""
+    if published is None or low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
+        return "-"
+    if published > 100 * high + 1e-9:
+        return f"**above ours by {published - 100 * high:.1f} points**"
+    if published < 100 * low - 1e-9:
+        return f"below ours by {100 * low - published:.1f} points"
+    return "within"
 
 
 SPEED_FIELDS = {
