@@ -55,6 +55,7 @@ from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_bud
                                         table_livelocks, table_plain_curve, table_seeds)
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.fleet import tasks, train
+from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import load_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
 from qlmujoco.grid import MapError
@@ -110,7 +111,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                      help="CBS budgets per assignment event, high-level expansions, one CBS method each "
                           "(cbs at 50, cbs_N at N; default 50; reproducible, unlike a time budget)")
     cbs.add_argument("--cbs-nodes", type=count("--cbs-nodes"), default=None, help="one CBS budget (--cbs-budgets N)")
-    ap.add_argument("--no-centralized", action="store_true", help="skip the prioritized and CBS planners")
+    ap.add_argument("--centralized", nargs="+", choices=("prioritized", "cbs") + LIFELONG,
+                    default=["prioritized", "cbs"],
+                    help="centralized planners (default prioritized cbs; pibt and lacam are the warehouse study's "
+                         "lifelong planners, under the same movement rule: qlmujoco.fleet.lifelong)")
+    ap.add_argument("--no-centralized", action="store_true", help="skip the centralized planners")
+    ap.add_argument("--no-learned", action="store_true",
+                    help="skip our curriculum + transfer table (the planners and the bound alone, on the same streams)")
     ap.add_argument("--no-plain", action="store_true", help="skip plain Q-learning (Table 6's baseline and its curve)")
     ap.add_argument("--library", default="library_2floor", help="library map file or shipped name")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "library_multiagent", help="output folder")
@@ -149,7 +156,7 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     t_start = time.perf_counter()
     load_start = describe_load()
-    with study_run(args, [STORE] + [f"tables/seed_{s:02d}.npz" for s in args.seeds]) as files:
+    with study_run(args, [STORE] + ([] if args.no_learned else [f"tables/seed_{s:02d}.npz" for s in args.seeds])) as files:
         return run_study(args, files, t_start, load_start)
 
 
@@ -170,6 +177,7 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         if (args.out / "tables" / f"seed_{s:02d}.npz").exists():
             files.add(args.out / "tables" / f"seed_{s:02d}.npz")
     records, training = build_records(args, results)
+    ours = {sd: training[sd]["ql_cl_tl"] for sd in args.seeds if "ql_cl_tl" in training.get(sd, {})}
     evaluation_s = time.perf_counter() - t_start
     meta = {"study": "library_multiagent", "library": library.name, "seeds": args.seeds, "runs": args.runs,
             "books": args.books, "robots": args.robots,
@@ -180,12 +188,14 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
             "eval_seed": args.eval_seed, "bay_order": args.bay_order, "livelock_rule": args.livelock_rule,
             "cbs_budgets": args.cbs_budgets,
             # the arrival check's final counts (the key keeps its old name, which the report reads)
-            "certificate": {str(sd): training[sd]["ql_cl_tl"].get("not_arriving_final") for sd in args.seeds},
-            "training_seconds": {str(sd): training[sd]["ql_cl_tl"]["total_seconds"] for sd in args.seeds}}
+            "certificate": {str(sd): ours[sd].get("not_arriving_final") for sd in ours},
+            "training_seconds": {str(sd): ours[sd]["total_seconds"] for sd in ours},
+            "centralized": [] if args.no_centralized else args.centralized}
     write_summary(args.out, records, meta, files)
     write_training(args.out, training, meta, files)
     figure_steps(args.out, records, args.seeds, files)
-    figure_training(args.out, training[args.seeds[0]]["ql_cl_tl"], files)
+    if args.seeds[0] in ours:
+        figure_training(args.out, ours[args.seeds[0]], files)
     if not args.no_plain:
         figure_plain(args.out, training, records, files)
     for s in args.seeds:
@@ -200,8 +210,9 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         for s in args.seeds[:1]:
             print(f"\nTotal steps on the runs ours, prioritized and CBS all finished (seed {s}):")
             print(table_common(records, s))
-    print("\nThe arrival check (train.RULES 10): states and encounters whose greedy policy never arrives:")
-    print(table_certificate(training))
+    if ours:
+        print("\nThe arrival check (train.RULES 10): states and encounters whose greedy policy never arrives:")
+        print(table_certificate(training))
     print("\nLivelocks (a joint state repeated with no event in between: the greedy fleet cycles for ever), runs of"
           f" {args.runs} per seed{', with and without the escape rule on the same streams' if args.livelock_rule == 'escape' else ''}:")
     print(table_livelocks(records))
@@ -209,7 +220,7 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         print("\nCBS budgets (expansions per assignment event): success, total steps on the successful runs and the"
               " share of events that fell back to prioritized planning:")
         print(table_cbs_budgets(records))
-    for s in args.seeds[:1]:
+    for s in [sd for sd in args.seeds[:1] if sd in ours]:
         print(f"\nTable 6 (training time, seed {s}; this machine, {load_start}):")
         print(table_6(training, records, s))
         print("\nTable 7 (distinct states visited):")

@@ -66,15 +66,19 @@ POINTS = (  # (family, budget or None, TrainConfig overrides)
     ("ql_cl_tl", None, {"fleet_scale": 10.0, "certify": False}),
     ("ql_cl_tl", None, {"fleet_scale": 10.0, "certify": True}),
     ("ql_plain", 27_900, {}),
-    ("ql_plain", 139_500, {}),
     ("ql_plain_fleet", 27_900, {}),
     ("ql_plain_fleet", 139_500, {}),
-    ("ql_plain_fleet", 250_000, {}),
 )
 """The budget ladder: curriculum + transfer at Tables 4 and 5's budgets, stage 4 x3 and x10,
 and the default (x10 with the arrival check: about 240,000 episodes); plain Q-learning at Table
-6's second budget and at the one that reaches 100 % with one robot; plain with fleet episodes up to
-the default's total."""
+6's second budget (its one-robot curve up to 139,500 episodes is the chapter 3 study's,
+``library_multiagent``); plain with fleet episodes at that budget and at 139,500 (where plain
+Q-learning reaches 100 % with one robot). `EXTRA_POINTS` reach the default's total; they are
+left out of the default ladder for its run time (``--extra`` adds them)."""
+EXTRA_POINTS = (
+    ("ql_plain", 139_500, {}),
+    ("ql_plain_fleet", 250_000, {}),
+)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -88,6 +92,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="seed of the evaluation streams, the same for every training seed (default 1000)")
     ap.add_argument("--episode-scale", type=float, default=1.0,
                     help="multiply every budget (default 1; smaller for quick checks)")
+    ap.add_argument("--extra", action="store_true",
+                    help="add plain QL at 139,500 and plain QL with fleet episodes at 250,000 episodes (EXTRA_POINTS)")
     ap.add_argument("--library", default="library_2floor", help="library map file or shipped name")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "library_h2", help="output folder")
     add_run_options(ap, f"keep the records in OUT/{STORE}, compute only the others")
@@ -112,7 +118,7 @@ def point_tasks(args) -> list[dict]:
     base = {"library_text": lib.to_text(), "library_name": lib.name, "books": args.books, "handover": "ours",
             "eval_seed": args.eval_seed, "kind": "learned", "robots": args.robots, "runs": args.runs}
     out = []
-    for family, budget, overrides in POINTS:
+    for family, budget, overrides in POINTS + (EXTRA_POINTS if args.extra else ()):
         config = train.TrainConfig(episode_scale=args.episode_scale, **overrides).to_dict()
         for s in args.seeds:
             method = "ql_cl_tl" if budget is None else f"{family}_{budget}"
@@ -243,7 +249,7 @@ def main(argv=None) -> dict:
     load_start = describe_load()
     with study_run(args, [STORE]) as files:
         library = args.library_map
-        say(f"H2 at equal budgets: {len(POINTS)} budget points x seeds {args.seeds}, {args.runs} fresh streams"
+        say(f"H2 at equal budgets: {len(POINTS) + (len(EXTRA_POINTS) if args.extra else 0)} budget points x seeds {args.seeds}, {args.runs} fresh streams"
             f" (eval seed {args.eval_seed}) at {args.robots} robots ({load_start})")
         say("preparing the fleet's compiled kernels ...")
         train.warm_up(library)

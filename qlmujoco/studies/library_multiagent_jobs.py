@@ -12,7 +12,8 @@ import time
 
 import numpy as np
 
-from qlmujoco.fleet import bound, centralized, executor, table, tasks, train
+from qlmujoco.fleet import bound, centralized, executor, lifelong, table, tasks, train
+from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards
 
@@ -118,6 +119,8 @@ def _learned_job(library, task: dict) -> dict:
 
 def _planned_job(library, task: dict) -> dict:
     all_tasks = eval_tasks(library, task, task["robots"], task["first_run"] + task["n_runs"])[task["first_run"]:]
+    if task["method"] in LIFELONG:
+        return _lifelong_job(library, task, all_tasks)
     out = [centralized.run_centralized_detailed(library, t, task["robots"], task["method"], budget_s=None,
                                                 max_nodes=task["cbs_nodes"], handover=task["handover"],
                                                 follow=task["follow"])
@@ -128,6 +131,22 @@ def _planned_job(library, task: dict) -> dict:
                 "first_run": task["first_run"], "seconds": float(sum(o.stats.seconds for o in out)),
                 "cbs_calls": int(sum(o.stats.cbs_calls for o in out)),
                 "cbs_fallbacks": int(sum(o.stats.cbs_fallbacks for o in out))})
+    return rec
+
+
+def _lifelong_job(library, task: dict, all_tasks: list) -> dict:
+    """A block of runs of a lifelong planner (`qlmujoco.fleet.lifelong`), each seeded by its run."""
+    s = task["seed"] if task.get("eval_seed") is None else task["eval_seed"]
+    out = [lifelong.run_lifelong(library, t, task["robots"], task["method"], handover=task["handover"],
+                                 seed=int(np.random.SeedSequence([s, task["first_run"] + k, task["robots"], 9])
+                                          .generate_state(1)[0]))
+           for k, t in enumerate(all_tasks)]
+    rec = _runs_record([run for run, _ in out], MAX_FLEET_STEPS)
+    rec.update({"kind": "planned", "method": task["method"], "seed": task["seed"], "robots": task["robots"],
+                "cbs_budget": None, "first_run": task["first_run"], "seconds": float(sum(st.seconds for _, st in out)),
+                "cbs_calls": 0, "cbs_fallbacks": 0, "planner_steps": int(sum(st.steps for _, st in out)),
+                "planner_fallbacks": int(sum(st.fallbacks for _, st in out)),
+                "planner_timeouts": int(sum(st.timeouts for _, st in out))})
     return rec
 
 
@@ -183,7 +202,7 @@ def job_list(args) -> list[dict]:
         base["bay_order"] = args.bay_order
     config = train_config(args).to_dict()
     out = []
-    for s in args.seeds:
+    for s in args.seeds if not getattr(args, "no_learned", False) else ():
         out.append({**base, "kind": "learned", "method": "ql_cl_tl", "seed": s, "config": config,
                     "robots": args.robots, "runs": args.runs,
                     "table_path": str(args.out / "tables" / f"seed_{s:02d}.npz"),
@@ -194,7 +213,9 @@ def job_list(args) -> list[dict]:
             out.append({**base, "kind": "learned", "method": f"ql_plain_{budget}", "seed": s, "budget": budget,
                         "config": config, "robots": robots or [1], "runs": args.runs})
     if not args.no_centralized:
-        planners = [("cbs", b) for b in args.cbs_budgets] + [("prioritized", None)]
+        chosen = getattr(args, "centralized", ["prioritized", "cbs"])
+        planners = ([("cbs", b) for b in args.cbs_budgets] if "cbs" in chosen else []) + [
+            (m, None) for m in chosen if m != "cbs"]
         for n in sorted(args.robots, reverse=True):
             for method, budget in planners:
                 for s in args.seeds:

@@ -92,4 +92,5 @@ def method_label(method: str, config: dict | None = None, episodes: int | None =
         return f"plain QL, {episodes or int(method.rsplit('_', 1)[1]):,} episodes"
     if method == "cbs" or method.startswith("cbs_"):
         return f"CBS, {cbs_budget or DEFAULT_CBS_BUDGET:,} expansions per event"
-    return {"prioritized": "prioritized planning", "lower_bound": "lower bound"}.get(method, method)
+    return {"prioritized": "prioritized planning", "lower_bound": "lower bound", "pibt": "PIBT (lifelong)",
+            "lacam": "LaCAM (lifelong, PIBT fallback)"}.get(method, method)

@@ -95,6 +95,10 @@ def build_records(args, results: list[dict]) -> tuple[list[dict], dict]:
                     calls = sum(b["cbs_calls"] for b in blocks)
                     rec["cbs_fallback_share"] = sum(b["cbs_fallbacks"] for b in blocks) / calls if calls else None
                     rec["cbs_budget"] = blocks[0].get("cbs_budget")
+                    if "planner_steps" in blocks[0]:
+                        steps = sum(b["planner_steps"] for b in blocks)
+                        rec["planner_fallback_share"] = sum(b["planner_fallbacks"] for b in blocks) / steps if steps else None
+                        rec["planner_timeouts"] = int(sum(b["planner_timeouts"] for b in blocks))
                     rows.append((rec, runs))
             if (s, n) in bounds:
                 totals = bounds[(s, n)]

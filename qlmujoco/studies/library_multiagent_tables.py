@@ -108,7 +108,7 @@ def table_common(records: list[dict], seed: int) -> str:
     by = {(r["method"], r["robots"]): r for r in records if r.get("seed") == seed}
     sizes = sorted({n for _, n in by})
     cols = [m for m in ("ql_cl_tl", "prioritized", "cbs", "lower_bound") if (m, sizes[0]) in by]
-    if not all("common_runs" in by[(m, sizes[0])] for m in cols):
+    if "ql_cl_tl" not in cols or not all("common_runs" in by[(m, sizes[0])] for m in cols):
         return "(needs ours and the centralized planners)"
     lines = [f"{'robots':>6} {'runs':>5} " + " ".join(f"{m:>12}" for m in cols) + f" {'ours / cbs':>10}"]
     for n in sizes:
