@@ -121,7 +121,9 @@ def test_seeds_give_per_seed_and_aggregate_records(tiny_run):
     methods = {r["method"] for r in per}
     assert {"ql_cl_tl", "ql_plain_13950", "ql_plain_27900", "prioritized", "cbs", "lower_bound"} <= methods
     assert {(r["method"], r["robots"], r["seed"]) for r in per if r["method"] in lmm.METHODS} == {
-        (m, n, s) for m in lmm.METHODS for n in (1, 2) for s in (0, 1)}
+        (m, n, s) for m in lmm.METHODS if m != lmm.ESCAPED for n in (1, 2) for s in (0, 1)}  # escape: an option
+    assert all(r["label"] and r["training_episodes"] >= 0 and "success_ci_low" in r for r in per)
+    assert all(r["livelocks"] is not None for r in per if r["method"].startswith("ql_"))
     for a in agg:
         mine = [r for r in per if r["method"] == a["method"] and r["robots"] == a["robots"]]
         rates = [r["success_rate"] for r in mine]

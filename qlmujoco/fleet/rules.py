@@ -74,7 +74,9 @@ DEPARTURES from the authors' code (Hiago013/rl-multiagent-transfer, read for thi
   4 and 5 here (``--stage4-books authors``). Their committed ``training.py`` loops over levels
   ``range(0, 42)``, so its stage-4 branches (42 to 44) do not run as committed.
 - Queued books: theirs take the bays in a fixed order (``GridWorld.generate_demand``:
-  0, 4, 1, 3, 2, 1, 3, 2, 4, 0 off a stack), ours uniform (`tasks.book_stream`). Not measured.
+  0, 4, 1, 3, 2, 1, 3, 2, 4, 0 off a stack), ours uniform (`tasks.book_stream`;
+  ``--bay-order authors`` serves theirs, `tasks.AUTHORS_BAY_ORDER`). Measured: steps per robot
+  and the lower bound move by less than 0.3 % (docs/chapter3_claims.md).
 - Ties of the greedy choice: theirs the first best in (down, up, right, left, wait), ours
   waiting first, then up, down, left, right (`kernels._best_available`). Not measured here.
 - D_M across floors: theirs on the stacked grid without the detour to the channel

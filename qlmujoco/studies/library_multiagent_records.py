@@ -212,8 +212,9 @@ def add_seed_intervals(rec: dict, rows: list[dict]) -> None:
     for f in AGGREGATED:
         ci = t_interval([r[f] for r in rows])
         rec[f"{f}_mean_ci_low"], rec[f"{f}_mean_ci_high"] = clipped(ci) if f == "success_rate" else ci
-    rec["success_pooled_ci_low"], rec["success_pooled_ci_high"] = wilson_interval(
-        sum(r["successful_runs"] for r in rows), sum(r["runs"] for r in rows))
+    if all("successful_runs" in r and "runs" in r for r in rows):
+        rec["success_pooled_ci_low"], rec["success_pooled_ci_high"] = wilson_interval(
+            sum(r["successful_runs"] for r in rows), sum(r["runs"] for r in rows))
     if all("label" in r for r in rows):
         rec["label"] = rows[0]["label"]
         rec["training_episodes_mean"] = float(np.mean([r["training_episodes"] for r in rows]))
