@@ -1,7 +1,7 @@
 """Dissertation chapter 3: many robots in the two-floor library, Tables 6 to 8 and Figures 18 and 19.
 
 For each training seed (``--seeds``, default 0) trains the shared Q-table with curriculum and
-transfer learning (stages 1 to 4) and the convergence certificate (`qlmujoco.fleet.certificate`),
+transfer learning (stages 1 to 4) and the arrival check (`qlmujoco.fleet.certificate`),
 and plain Q-learning at Table 6's budgets and beyond (its success-vs-episodes curve), then serves
 100 seeded streams of 10 books with 1 to 9, 12 and 16 robots by every method: ``ql_cl_tl`` (ours),
 ``ql_plain_13950``, ``ql_plain_27900``, ``ql_plain_139500``, the centralized ``prioritized`` and
@@ -10,12 +10,25 @@ fleet size of a seed serves the same ones.
 
 Prints Table 8 per seed with the published values beside ours, the mean, min and max over the
 seeds, eq. 3.7's efficiency (Figure 19), Table 6's training times, Table 7's visited states, the
-certificate's counts and plain Q-learning's curve; writes ``--out`` (default
+arrival check's counts, the livelocks and plain Q-learning's curve; writes ``--out`` (default
 ``results/library_multiagent/``): ``summary.csv``, ``summary.json`` (one record per seed, method
 and fleet size, and with several seeds one aggregate record per method and size),
 ``training.json``, ``training_returns.npz``, ``tables/seed_NN.npz`` (ours), ``runs.jsonl`` (the
 record store ``--resume`` continues) and the figures ``steps_and_efficiency.png``,
 ``training.png``, ``plain_ql.png``.
+
+Every record says what ran (``label``: ``ql_cl_tl + arrival check + stage 4 x10`` for the
+default, ``ql_cl_tl (Tables 4-5)`` with ``--fleet-scale 1 --no-certify``) and carries its
+``training_episodes`` and ``training_seconds`` (every episode: curriculum, stage 4, the arrival
+check's repairs), 95 % intervals (``success_ci_low`` / ``_high``, Wilson's; ``<mean>_ci_low`` /
+``_high``, Student's t over the runs; aggregates over seeds: t over the seeds), ``livelocks``
+(runs of the greedy fleet in which a joint state repeated with no event in between,
+`qlmujoco.fleet.executor.find_livelock`), ``eval_seed`` and ``bay_order``. ``--eval-seed N``
+serves streams drawn from N, apart from every training seed's (the same streams for every seed);
+``--bay-order authors`` the authors' fixed bay order; ``--livelock-rule escape`` adds
+``ql_cl_tl_escape``, the same table with the escape rule on the same streams;
+``--cbs-budgets 50 500 5000`` one CBS method per budget (``cbs``, ``cbs_500``, ``cbs_5000``;
+records carry ``cbs_budget`` and ``cbs_fallback_share``).
 
 Every training and evaluation job runs through `qlmujoco.store.compute` (``--jobs`` worker
 processes, or ``--backend ray``), so an interrupted run loses nothing that finished.
@@ -33,15 +46,16 @@ from pathlib import Path as FilePath
 from . import commands
 from .common import OneLineParser, moves_type, add_run_options, check_run_options, count, describe_load, finite, study_run
 from .library_multiagent_jobs import ProgressBar, job, job_key, job_list, train_config
-from .library_multiagent_methods import (FLEET_SIZES, MIN_SUCCESSFUL_RUNS, STORE, TABLE_8,  # noqa: F401 (report)
-                                         TABLE_8_QL)
+from .library_multiagent_methods import (DEFAULT_CBS_BUDGET, FLEET_SIZES, MIN_SUCCESSFUL_RUNS, STORE,  # noqa: F401
+                                         TABLE_8, TABLE_8_QL)  # TABLE_8, TABLE_8_QL: report reads them here
 from .library_multiagent_mujoco import mujoco_outputs
 from .library_multiagent_outputs import figure_plain, figure_steps, figure_training, write_summary, write_training
 from .library_multiagent_records import build_records, published_efficiency  # noqa: F401 (report)
-from .library_multiagent_tables import (table_6, table_7, table_8, table_certificate, table_common,
-                                        table_plain_curve, table_seeds)
+from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_budgets, table_certificate, table_common,
+                                        table_livelocks, table_plain_curve, table_seeds)
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.fleet import tasks, train
+from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import load_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
 from qlmujoco.grid import MapError
@@ -78,9 +92,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--fleet-scale", type=finite("--fleet-scale", 0), default=train.FLEET_SCALE,
                     help=f"multiply stage 4's budget (default {train.FLEET_SCALE:g}; 1 is Table 5's, train.RULES 11)")
     ap.add_argument("--no-certify", action="store_true",
-                    help="no convergence certificate and no training from its failing states (train.RULES 10)")
+                    help="no arrival check and no training from its failing states (train.RULES 10)")
     ap.add_argument("--encounter-sample", type=count("--encounter-sample"), default=None,
-                    help="certify a seeded sample of this many two-robot encounters (default: all of them)")
+                    help="arrival-check a seeded sample of this many two-robot encounters (default: all of them)")
+    ap.add_argument("--eval-seed", type=count("--eval-seed", 0), default=None,
+                    help="draw the evaluation streams from this seed, apart from every training seed's, the same "
+                         "streams for every training seed (default: each training seed's own streams)")
+    ap.add_argument("--livelock-rule", choices=("none", "escape"), default="none",
+                    help="escape: also run ours with the livelock escape rule on the same streams "
+                         "(method ql_cl_tl_escape; kernels.policy_episode)")
     dep = ap.add_argument_group("departures from the authors' code (train.RULES, rules.RULES; README)")
     dep.add_argument("--stage4-books", choices=("table5", "authors"), default="table5",
                      help="books per stage-4 level: Table 5's 3/4/5 (default) or the authors' code's 4/6/8")
@@ -90,9 +110,20 @@ def parse_args(argv=None) -> argparse.Namespace:
                      help="eq. 3.3 across floors: via the nearest channel (ours) or on the authors' stacked grid")
     dep.add_argument("--centralized-follow", choices=("index", "any"), default="index",
                      help="the planners' robots follow only a lower index, as the learned executor's (default), or any")
-    ap.add_argument("--cbs-nodes", type=count("--cbs-nodes"), default=50,
-                    help="CBS budget per assignment event, high-level expansions (default 50; reproducible, unlike a time budget)")
-    ap.add_argument("--no-centralized", action="store_true", help="skip the prioritized and CBS planners")
+    dep.add_argument("--bay-order", choices=tasks.BAY_ORDERS, default="uniform",
+                     help="the books' bays: each uniform (ours, default) or the authors' fixed order (tasks.AUTHORS_BAY_ORDER)")
+    cbs = ap.add_mutually_exclusive_group()
+    cbs.add_argument("--cbs-budgets", type=count("--cbs-budgets"), nargs="+", default=None,
+                     help="CBS budgets per assignment event, high-level expansions, one CBS method each "
+                          "(cbs at 50, cbs_N at N; default 50; reproducible, unlike a time budget)")
+    cbs.add_argument("--cbs-nodes", type=count("--cbs-nodes"), default=None, help="one CBS budget (--cbs-budgets N)")
+    ap.add_argument("--centralized", nargs="+", choices=("prioritized", "cbs") + LIFELONG,
+                    default=["prioritized", "cbs"],
+                    help="centralized planners (default prioritized cbs; pibt and lacam are the warehouse study's "
+                         "lifelong planners, under the same movement rule: qlmujoco.fleet.lifelong)")
+    ap.add_argument("--no-centralized", action="store_true", help="skip the centralized planners")
+    ap.add_argument("--no-learned", action="store_true",
+                    help="skip our curriculum + transfer table (the planners and the bound alone, on the same streams)")
     ap.add_argument("--no-plain", action="store_true", help="skip plain Q-learning (Table 6's baseline and its curve)")
     ap.add_argument("--library", default="library_2floor", help="library map file or shipped name")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / "library_multiagent", help="output folder")
@@ -108,6 +139,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.seeds = args.seeds if args.seeds is not None else [0 if args.seed is None else args.seed]
     args.seeds = list(dict.fromkeys(args.seeds))
     args.robots = sorted(set(args.robots))
+    budgets = args.cbs_budgets or [args.cbs_nodes or DEFAULT_CBS_BUDGET]
+    args.cbs_budgets = list(dict.fromkeys(budgets))
+    args.cbs_nodes = args.cbs_budgets[0]
     check_run_options(ap, args)
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         ap.error(f"--video {args.video}: the name must end in .mp4")
@@ -130,7 +164,7 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     t_start = time.perf_counter()
     load_start = describe_load()
-    with study_run(args, [STORE] + [f"tables/seed_{s:02d}.npz" for s in args.seeds]) as files:
+    with study_run(args, [STORE] + ([] if args.no_learned else [f"tables/seed_{s:02d}.npz" for s in args.seeds])) as files:
         return run_study(args, files, t_start, load_start)
 
 
@@ -151,6 +185,7 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         if (args.out / "tables" / f"seed_{s:02d}.npz").exists():
             files.add(args.out / "tables" / f"seed_{s:02d}.npz")
     records, training = build_records(args, results)
+    ours = {sd: training[sd]["ql_cl_tl"] for sd in args.seeds if "ql_cl_tl" in training.get(sd, {})}
     evaluation_s = time.perf_counter() - t_start
     meta = {"study": "library_multiagent", "library": library.name, "seeds": args.seeds, "runs": args.runs,
             "books": args.books, "robots": args.robots,
@@ -158,12 +193,17 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
             "config": train_config(args).to_dict(), "compile_seconds": compile_s,
             "jobs": args.jobs, "backend": args.backend, "resumed": args.resume, "load_at_start": load_start,
             "n_states": n_states(library), "run_time_s": time.perf_counter() - t_start,
-            "certificate": {str(sd): training[sd]["ql_cl_tl"].get("not_arriving_final") for sd in args.seeds},
-            "training_seconds": {str(sd): training[sd]["ql_cl_tl"]["total_seconds"] for sd in args.seeds}}
+            "eval_seed": args.eval_seed, "bay_order": args.bay_order, "livelock_rule": args.livelock_rule,
+            "cbs_budgets": args.cbs_budgets,
+            # the arrival check's final counts (the key keeps its old name, which the report reads)
+            "certificate": {str(sd): ours[sd].get("not_arriving_final") for sd in ours},
+            "training_seconds": {str(sd): ours[sd]["total_seconds"] for sd in ours},
+            "centralized": [] if args.no_centralized else args.centralized}
     write_summary(args.out, records, meta, files)
     write_training(args.out, training, meta, files)
     figure_steps(args.out, records, args.seeds, files)
-    figure_training(args.out, training[args.seeds[0]]["ql_cl_tl"], files)
+    if args.seeds[0] in ours:
+        figure_training(args.out, ours[args.seeds[0]], files)
     if not args.no_plain:
         figure_plain(args.out, training, records, files)
     for s in args.seeds:
@@ -178,9 +218,17 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
         for s in args.seeds[:1]:
             print(f"\nTotal steps on the runs ours, prioritized and CBS all finished (seed {s}):")
             print(table_common(records, s))
-    print("\nThe convergence certificate (train.RULES 10): states and encounters whose greedy policy never arrives:")
-    print(table_certificate(training))
-    for s in args.seeds[:1]:
+    if ours:
+        print("\nThe arrival check (train.RULES 10): states and encounters whose greedy policy never arrives:")
+        print(table_certificate(training))
+    print("\nLivelocks (a joint state repeated with no event in between: the greedy fleet cycles for ever), runs of"
+          f" {args.runs} per seed{', with and without the escape rule on the same streams' if args.livelock_rule == 'escape' else ''}:")
+    print(table_livelocks(records))
+    if not args.no_centralized and len(args.cbs_budgets) > 1:
+        print("\nCBS budgets (expansions per assignment event): success, total steps on the successful runs and the"
+              " share of events that fell back to prioritized planning:")
+        print(table_cbs_budgets(records))
+    for s in [sd for sd in args.seeds[:1] if sd in ours]:
         print(f"\nTable 6 (training time, seed {s}; this machine, {load_start}):")
         print(table_6(training, records, s))
         print("\nTable 7 (distinct states visited):")
