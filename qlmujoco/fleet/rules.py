@@ -49,7 +49,7 @@ RULES the text leaves open, chosen here (and nowhere else):
    with which our single robot finishes 6 % of the streams (``--gamma 0.99``).
 8. Training episodes stop after `MAX_TRAIN_STEPS` single-robot or `MAX_FLEET_STEPS` fleet steps
    (the authors' training loop had no cap: it spun forever when robots never finished).
-9. Curriculum levels, sources and transfers, stage 4's budget, the convergence certificate:
+9. Curriculum levels, sources and transfers, stage 4's budget, the arrival check:
    `train.RULES`.
 
 DEPARTURES from the authors' code (Hiago013/rl-multiagent-transfer, read for this;
