@@ -32,7 +32,6 @@ working directory with ``mujoco.MjModel.from_xml_path`` and needs no files besid
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from dataclasses import dataclass
@@ -500,7 +499,9 @@ def write_scene_xml(spec: mujoco.MjSpec, path: str | os.PathLike) -> FilePath:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    from .cli import OneLineParser
+
+    parser = OneLineParser(
         prog="python -m qlmujoco.scene", description="Export the MuJoCo scene of a grid map to MJCF."
     )
     parser.add_argument("map", help="map file, or a shipped map's name (lars_map1), or a ROS map_server .yaml or "

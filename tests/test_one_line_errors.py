@@ -20,11 +20,25 @@ def _error_line(capsys, name, argv):
     return lines[0]
 
 
-@pytest.mark.parametrize("name", [n for n in commands.COMMANDS if n not in ("update_readme",)])
+@pytest.mark.parametrize("name", list(commands.COMMANDS))
 def test_an_unknown_option_is_exactly_one_line_for_every_command(capsys, name):
     line = _error_line(capsys, name, ["--no-such-option"])
     assert "usage:" not in line and ("unrecognized arguments: --no-such-option" in line
                                      or "the following arguments are required" in line)
+
+
+@pytest.mark.parametrize("module", ["qlmujoco.scene", "qlmujoco.fleet.certificate", "qlmujoco.fleet.sim",
+                                    "qlmujoco.fleet.centralized"])
+def test_an_unknown_option_is_exactly_one_line_for_every_module_command(capsys, module):
+    """The commands run as ``python -m qlmujoco.MODULE`` answer as the studies do: one line, exit 2."""
+    import importlib
+
+    with pytest.raises(SystemExit) as exc:
+        importlib.import_module(module).main(["--no-such-option"])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and "usage:" not in lines[0], lines
+    assert lines[0].startswith(f"python -m {module}: error: ")
 
 
 @pytest.fixture

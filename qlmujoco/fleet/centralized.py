@@ -366,12 +366,13 @@ def run_centralized(
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m qlmujoco.fleet.centralized``: the planners on the evaluation task streams."""
-    import argparse
 
     from .layout import load_library
     from .tasks import evaluation_tasks
 
-    parser = argparse.ArgumentParser(prog="python -m qlmujoco.fleet.centralized",
+    from ..cli import OneLineParser
+
+    parser = OneLineParser(prog="python -m qlmujoco.fleet.centralized",
                                      description="Prioritized planning and CBS on the library's task streams.")
     parser.add_argument("--library", default="library_2floor", help="library file or shipped name")
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 16])

@@ -356,13 +356,14 @@ def main(argv: list[str] | None = None) -> int:
 
     Every table is read before any check runs: a file that is not a saved table of this library
     (`table.load_fleet_q`) stops the command with one line naming it and what is wrong, exit 2."""
-    import argparse
 
     from ..cli import refuse
     from .layout import load_library
     from .table import load_fleet_q
 
-    parser = argparse.ArgumentParser(prog="python -m qlmujoco.fleet.certificate",
+    from ..cli import OneLineParser
+
+    parser = OneLineParser(prog="python -m qlmujoco.fleet.certificate",
                                      description="The arrival check of saved fleet tables: count the single-robot "
                                                  "states and two-robot encounters whose greedy policy never arrives.")
     parser.add_argument("tables", nargs="+", help="tables saved by the study (tables/seed_NN.npz)")

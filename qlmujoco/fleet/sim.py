@@ -824,13 +824,14 @@ def render_fleet_video(
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m qlmujoco.fleet.sim``: centrally planned task streams driven in MuJoCo."""
-    import argparse
 
     from .centralized import METHODS, run_centralized
     from .layout import load_library
     from .tasks import evaluation_tasks
 
-    parser = argparse.ArgumentParser(prog="python -m qlmujoco.fleet.sim",
+    from ..cli import OneLineParser
+
+    parser = OneLineParser(prog="python -m qlmujoco.fleet.sim",
                                      description="Drive centrally planned fleet runs in MuJoCo.")
     parser.add_argument("--library", default="library_2floor", help="library file or shipped name")
     parser.add_argument("--robots", type=int, nargs="+", default=[3])

@@ -22,7 +22,6 @@ Run the studies first (``python -m experiments.lars_map1`` and so on), then this
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import sys
@@ -110,7 +109,9 @@ def default_files(root: FilePath = FilePath(".")) -> list[FilePath]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog=commands.prog("update_readme"), description=__doc__.splitlines()[0])
+    from ..cli import OneLineParser
+
+    ap = OneLineParser(prog=commands.prog("update_readme"), description=__doc__.splitlines()[0])
     ap.add_argument("--readme", type=FilePath, action="append", metavar="FILE",
                     help="a file to fill (repeatable; default README.md and docs/*.md of the current folder)")
     ap.add_argument("--results", type=FilePath, default=FilePath("results"), help="results folder (default results)")
