@@ -4,10 +4,9 @@
 coefficient's standard error from the residual variance ``s^2 = RSS / (n - p)`` and
 ``cov = s^2 (X^T X)^-1``, and its ``1 - alpha`` interval ``beta +- t_{1-alpha/2, n-p} se``.
 
-`t_quantile` inverts the Student-t distribution function, written with numpy alone: the
-distribution function is integrated numerically (Simpson's rule on the density) and inverted by
-bisection, accurate to about 1e-8 for the quantiles used here. scipy would give the same with one
-call; it is not otherwise a dependency, and this is twenty lines.
+`t_quantile` (and `t_cdf`) are `qlmujoco.intervals`' Student-t distribution, the one the package's
+every interval uses: the regularized incomplete beta function's continued fraction, inverted by
+bisection (scipy would give the same with one call; it is not otherwise a dependency).
 
 References: Draper and Smith (1998), "Applied Regression Analysis", 3rd ed., ch. 2-3 (OLS and
 its intervals); Abramowitz and Stegun (1964), 26.7 (the t distribution).
@@ -15,46 +14,12 @@ its intervals); Abramowitz and Stegun (1964), 26.7 (the t distribution).
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Sequence
 
 import numpy as np
 
-
-def t_cdf(x: float, dof: float) -> float:
-    """Student-t distribution function with ``dof`` degrees of freedom at ``x``."""
-    if dof <= 0:
-        raise ValueError(f"degrees of freedom must be positive, got {dof}")
-    if x < 0:
-        return 1.0 - t_cdf(-x, dof)
-    # x = tan(theta) maps [0, inf) onto [0, pi/2): the heavy tails of small dof stay on a finite grid.
-    log_c = math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2) - 0.5 * math.log(dof * math.pi)
-    theta = np.linspace(0.0, math.atan(x), 2001)
-    t = np.tan(theta)
-    density = np.exp(log_c - (dof + 1) / 2 * np.log1p(t * t / dof)) / np.cos(theta) ** 2
-    h = theta[1] - theta[0]
-    integral = h / 3 * (density[0] + density[-1] + 4 * density[1:-1:2].sum() + 2 * density[2:-1:2].sum())
-    return 0.5 + float(integral)
-
-
-@functools.lru_cache(maxsize=256)
-def t_quantile(p: float, dof: float) -> float:
-    """The ``p`` quantile of the Student-t distribution with ``dof`` degrees of freedom."""
-    if not 0 < p < 1:
-        raise ValueError(f"p must be in (0, 1), got {p}")
-    if p < 0.5:
-        return -t_quantile(1 - p, dof)
-    lo, hi = 0.0, 1.0
-    while t_cdf(hi, dof) < p:
-        hi *= 2
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        if t_cdf(mid, dof) < p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+from .intervals import t_cdf, t_quantile  # noqa: F401 (t_cdf: part of this module's API)
 
 
 def fit_linear(columns: dict[str, Sequence[float]], y: Sequence[float], intercept: str = "c",

@@ -27,7 +27,6 @@ are loaded before any timing; the load average is printed with the times.
 
 from __future__ import annotations
 
-import math
 import random
 import time
 from contextlib import contextmanager
@@ -40,6 +39,7 @@ from .common import OneLineParser, count, describe_load, finite, markdown_table
 from qlmujoco.layouts import warehouse_layout
 from qlmujoco.mapf import lacam, pibt, validator
 from qlmujoco.mapf.graph import grid_graph
+from qlmujoco.intervals import wilson_interval
 
 PYMAPF_RANK = (3, 1, 2, 0, 4)
 """Our candidate slots (east, south, west, north, stay) ranked in pymapf's neighbour order
@@ -143,14 +143,10 @@ def run_instance(graph, free, starts, goals, time_limit_s: float) -> list[dict]:
     return records
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate k / n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate k / n (`qlmujoco.intervals.wilson_interval`);
+    (0, 1) when nothing was tried."""
+    return (0.0, 1.0) if n == 0 else wilson_interval(k, n)
 
 
 def table_rows(n: int, per_instance: list[list[dict]]) -> list[list]:

@@ -70,6 +70,7 @@ from qlmujoco.report import write_csv, write_json
 from qlmujoco.robot import PIONEER_3DX
 from qlmujoco.runs import CODE_HASH, Planning, make_spec, run_specs
 from qlmujoco.store import compute, keep_only
+from qlmujoco.intervals import wilson_interval
 
 DEFAULT_MAPS = ("lars_map1", "lars_map2", "cba_library")
 PLANNERS = ("ql", "dijkstra", "astar", "bfs", "optimal")
@@ -332,15 +333,9 @@ def _select(rows, **where):
     return [r for r in rows if all(r[k] == v for k, v in where.items())]
 
 
-def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The 95 % Wilson score interval of a rate (Wilson 1927, JASA 22(158)); (NaN, NaN) for n = 0."""
-    if n == 0:
-        return math.nan, math.nan
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    low, high = max(0.0, centre - half), min(1.0, centre + half)
-    return (0.0 if successes == 0 else low), (1.0 if successes == n else high)  # exact at the ends (no rounding)
+def wilson(successes: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a rate (`qlmujoco.intervals.wilson_interval`); (NaN, NaN) for n = 0."""
+    return wilson_interval(successes, n)
 
 
 def summarize(rows: list[dict], name: str, controller: str, speed: float, accel: float,

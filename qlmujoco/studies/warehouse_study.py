@@ -35,6 +35,7 @@ import numpy as np
 from . import commands
 from .common import OneLineParser, add_run_options, check_run_options, count, finite, load_average, pyplot, save_figure, \
     study_run
+from qlmujoco.intervals import t_interval, wilson_interval
 
 DEFAULT_ROBOTS = (10, 50, 100, 200, 400)
 DEFAULT_SEEDS = 3
@@ -180,27 +181,24 @@ def measure_run(task: dict) -> dict:
 
 
 def mean_interval(values) -> dict:
-    """Mean and 95 % Student-t interval over seeds (the interval is the mean alone for one value)."""
-    from qlmujoco.fits import t_quantile
-
+    """Mean and 95 % Student-t interval over seeds (`qlmujoco.intervals.t_interval`; the interval
+    is the mean alone for one value)."""
     v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     if v.size == 0:
         return {"mean": None, "low": None, "high": None, "n": 0}
     m = float(v.mean())
     if v.size == 1:
         return {"mean": m, "low": m, "high": m, "n": 1}
-    half = t_quantile(0.975, v.size - 1) * float(v.std(ddof=1)) / math.sqrt(v.size)
-    return {"mean": m, "low": m - half, "high": m + half, "n": int(v.size)}
+    low, high = t_interval(v)
+    return {"mean": m, "low": low, "high": high, "n": int(v.size)}
 
 
 def wilson(successes: int, n: int) -> dict:
-    """The share ``successes / n`` with its 95 % Wilson score interval."""
+    """The share ``successes / n`` with its 95 % Wilson score interval (`qlmujoco.intervals.wilson_interval`)."""
     if n == 0:
         return {"rate": None, "low": None, "high": None, "n": 0}
-    z, p = 1.959964, successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return {"rate": p, "low": max(0.0, centre - half), "high": min(1.0, centre + half), "n": n}
+    low, high = wilson_interval(successes, n)
+    return {"rate": successes / n, "low": low, "high": high, "n": n}
 
 
 def aggregate(records: list[dict]) -> list[dict]:
