@@ -232,14 +232,14 @@ def test_ctrl_c_keeps_the_finished_jobs(tmp_path):
 
 
 def test_report_lays_the_fleet_out_as_table_8(tiny_run):
-    from qlmujoco.studies import report
+    from qlmujoco.studies import report, report_fleet
 
     out, _ = tiny_run
     summary = json.loads((out / "summary.json").read_text())
-    text = report.fleet_table(summary)
+    text = report_fleet.fleet_table(summary)
     assert "no published values" in text and "**pub. success %**" in text  # the small library is not Table 8's
     summary["meta"]["library"] = "library_2floor"
-    rows = [line for line in report.fleet_table(summary).splitlines() if line.startswith("| 1 | ql_cl_tl")]
+    rows = [line for line in report_fleet.fleet_table(summary).splitlines() if line.startswith("| 1 | ql_cl_tl")]
     agg = next(r for r in summary["records"] if "seeds" in r and r["method"] == "ql_cl_tl" and r["robots"] == 1)
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     assert cells[2] == f"{100 * agg['success_rate_mean']:.0f} ({100 * agg['success_rate_min']:.0f}-"\
@@ -253,7 +253,7 @@ def test_report_lays_the_fleet_out_as_table_8(tiny_run):
 
 
 def test_the_reports_verdict_compares_with_the_interval_both_ways():
-    from qlmujoco.studies.report import _fleet_verdict
+    from qlmujoco.studies.report_fleet import _fleet_verdict
 
     assert _fleet_verdict(94.0, 0.90, 0.97) == "within"
     assert _fleet_verdict(94.0, 0.80, 0.92) == "**above ours by 2.0 points**"  # published above: not reached

@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from qlmujoco.studies import report
+from qlmujoco.studies import report, report_kinds
 
 
 def grid_summary(map_name="lars_map1", length=14.19):
@@ -210,7 +210,7 @@ def test_a_read_only_results_folder_is_refused(tmp_path, capsys):
 
 
 def test_a_new_kind_of_summary_slots_in_as_one_function(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(report, "KINDS", list(report.KINDS))
+    monkeypatch.setattr(report_kinds, "KINDS", list(report_kinds.KINDS))
 
     @report.kind("speed study", matches=report.study_is("speed"), fields={"meta": dict, "rows": list,
                                                                              "rows[].seconds": report.NUMBER})
@@ -232,7 +232,7 @@ def test_a_new_kind_of_summary_slots_in_as_one_function(tmp_path, capsys, monkey
 
 
 def test_a_section_that_fails_on_an_unchecked_field_skips_that_run_only(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(report, "KINDS", list(report.KINDS))
+    monkeypatch.setattr(report_kinds, "KINDS", list(report_kinds.KINDS))
 
     @report.kind("fragile", matches=report.study_is("fragile"))
     def fragile_sections(runs):

@@ -1,8 +1,9 @@
-"""REPORT.md's section for the warehouse study (`qlmujoco.studies.warehouse_study`), registered as a kind."""
+"""REPORT.md's section for the warehouse study (`qlmujoco.studies.warehouse_study`), registered as a kind
+(`qlmujoco.studies.report_kinds`)."""
 
 from __future__ import annotations
 
-from .report import NUMBER, OPTIONAL_NUMBER, Run, kind, study_is
+from .report_kinds import NUMBER, OPTIONAL_NUMBER, Run, kind, study_is
 
 WAREHOUSE_FIELDS = {
     "meta": dict, "meta.problem": str, "meta.action_model": str, "meta.steps": NUMBER, "meta.seeds": NUMBER,
