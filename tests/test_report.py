@@ -257,3 +257,66 @@ def test_a_section_that_fails_on_an_unchecked_field_skips_that_run_only(tmp_path
 ])
 def test_field_checks(summary, fields, problem):
     assert report.check_fields(summary, fields) == problem
+
+
+def speed_summary():
+    """A hand-made speed-study summary as issue 24's rewrite writes it: one map, one controller, two
+    speeds, least_energy and best for the model's electronics (15 W), no physics checks."""
+    def record(speed, battery, tracking_max):
+        return {"map": "lars_map1", "controller": "vector_field", "acceleration_m_s2": 0.3, "electronics_w": 15.0,
+                "speed_m_s": speed, "runs": 4, "success_rate": 1.0, "success_low": 0.51, "success_high": 1.0,
+                "timed_out": 0, "time_s": 100.0, "battery_energy_j": battery, "electronics_energy_j": 1500.0,
+                "cruise_energy_j": 100.0, "ramp_energy_j": 2.0, "in_place_energy_j": 30.0, "corner_energy_j": 9.0,
+                "cruise_time_s": 80.0, "ramp_time_s": 2.0, "in_place_time_s": 10.0, "corner_time_s": 8.0,
+                "tracking_rms_m": 0.01, "tracking_max_m": tracking_max, "shelf_contacts": 0}
+
+    meta = {"maps": ["lars_map1"], "controllers": ["vector_field"], "speeds": [0.12, 0.8], "starts": {"lars_map1": 4},
+            "seed": 0, "planners": ["ql"], "gain_rule": "the profiled law", "accuracy_constraint": "tracking max < cell",
+            "means": "means over the successful runs", "run_time_s": 10.0, "electronics_power_w": 15.0}
+    least = {"map": "lars_map1", "controller": "vector_field", "acceleration_m_s2": 0.3, "electronics_w": 15.0,
+             "viscous_w_s2_m2": 0.0, "determined": True, "speed_m_s": 0.8, "battery_energy_j": 777.3, "at_top": True,
+             "baseline_battery_energy_j": 1913.5, "saving": 1 - 777.3 / 1913.5, "failed_speeds_m_s": []}
+    best = {"map": "lars_map1", "controller": "vector_field", "acceleration_m_s2": 0.3, "electronics_w": 15.0,
+            "limit": "tracking max < 5.95 cm", "clearance_m": 0.0595, "feasible": True, "speed_m_s": 0.12,
+            "battery_energy_j": 1913.5, "tracking_max_m": 0.04, "binds_at_m_s": [0.8], "baseline_speed_m_s": 0.12,
+            "baseline_battery_energy_j": 1913.5, "baseline_feasible": True, "saving": 0.0}
+    return {"records": [record(0.12, 1913.5, 0.04), record(0.8, 777.3, 0.07)], "least_energy": [least],
+            "best": [best], "electronics": [], "drag": [dict(least, viscous_w_s2_m2=1.0, battery_energy_j=790.0)],
+            "power_curve": [],
+            "physics": {"timestep": [], "heading_gain": []}, "pareto": [], "turn_cell": [], "ranking": [], "meta": meta}
+
+
+def test_the_speed_section_shows_least_energy_and_the_constrained_answer_with_its_limit(tmp_path, capsys):
+    results = tmp_path / "results"
+    write_run(results, "speed_study", speed_summary())
+    text, err = build(results, capsys)
+    assert err == []
+    part = text[text.index("## Speed study (run `speed_study/`)"):text.index("## Run times")]
+    assert "heading-gain" not in part and "Not run" not in part  # the stale heading is gone
+    # least_energy's row: 0.8 m/s at the fastest speed run, 777 J against 1914 J, 1 - 777.3 / 1913.5 = 59 % less
+    no_limit = part[part.index("### Least battery energy with no accuracy limit"):part.index("within the accuracy")]
+    assert "| lars_map1 | vector_field | 0.3 | 15 | 0 | 0.80 (the fastest run) | 777 | 1914 | 59 % | - |" in no_limit
+    assert "| 15 | 1 | 0.80 (the fastest run) | 790 |" in no_limit  # the drag's row after it
+    # best: 0.12 m/s within the limit it names, which binds at 0.8 m/s
+    limited = part[part.index("### Least battery energy within the accuracy limit"):part.index("### The answer")]
+    assert "Limit: tracking max < 5.95 cm." in limited
+    assert "| 0.12 | 1914 | 1914 | 0 % | 4.00 | 5.95 | 0.8 |" in limited
+    assert "For energy, lars_map1, vector_field, 0.3 m/s^2: 0.8 m/s (the fastest run" in part
+
+
+def test_a_speed_summary_from_before_the_profiled_law_is_still_reported(tmp_path, capsys):
+    old = speed_summary()
+    del old["least_energy"], old["drag"], old["electronics"]
+    old["best"] = [{"map": "lars_map1", "controller": "vector_field", "speed_m_s": 0.12, "electronics_factor": 1.0}]
+    for r in old["records"]:
+        for k in ("acceleration_m_s2", "electronics_w", "timed_out", "electronics_energy_j", "cruise_energy_j"):
+            del r[k]
+        r["motor_energy_j"] = 200.0
+    results = tmp_path / "results"
+    write_run(results, "old_speed", old)
+    text, err = build(results, capsys)
+    assert err == []  # not skipped
+    part = text[text.index("## Speed study (run `old_speed/`)"):]
+    assert "Records written before the profiled law" in part
+    assert "| lars_map1 | vector_field | 0.8 | 4 | 100.0 | 100.0 | 777 | 200.0 | 1.00 | 7.00 | 0 |" in part
+    assert part.count("Not in this summary (written before the profiled law of issue 24)") == 2

@@ -693,12 +693,6 @@ def format_physics(checks: list[dict]) -> str:
           else f"not compared: {c['refused']}"] for c in checks])
 
 
-def format_heading_gain(rows: list[dict]) -> str:
-    """Kept for `report.speed_section`: the profiled law has no heading-gain rule to vary (its
-    sensitivity is to the acceleration: ``--accelerations``)."""
-    return "Not run: the profiled law's turns come from the firmware's limits; see the accelerations instead."
-
-
 def format_least(least: list[dict]) -> str:
     return markdown_table(
         ["map", "controller", "accel (m/s²)", "electronics (W)", "drag c v² (W s²/m²)", "least-energy speed (m/s)",
