@@ -27,6 +27,8 @@ check's repairs), 95 % intervals (``success_ci_low`` / ``_high``, Wilson's; ``<m
 serves streams drawn from N, apart from every training seed's (the same streams for every seed);
 ``--bay-order authors`` the authors' fixed bay order; ``--livelock-rule escape`` adds
 ``ql_cl_tl_escape``, the same table with the escape rule on the same streams;
+``--allocation auction`` hands the books out by an auction at time 0 instead of the fixed queue
+(`qlmujoco.fleet.allocation`; records carry ``allocation``);
 ``--cbs-budgets 50 500 5000`` one CBS method per budget (``cbs``, ``cbs_500``, ``cbs_5000``;
 records carry ``cbs_budget`` and ``cbs_fallback_share``).
 
@@ -54,7 +56,7 @@ from .library_multiagent_records import build_records, published_efficiency  # n
 from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_budgets, table_certificate, table_common,
                                         table_livelocks, table_plain_curve, table_seeds)
 from qlmujoco.cli import RunFiles, say
-from qlmujoco.fleet import tasks, train
+from qlmujoco.fleet import allocation, tasks, train
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import load_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
@@ -101,6 +103,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--livelock-rule", choices=("none", "escape"), default="none",
                     help="escape: also run ours with the livelock escape rule on the same streams "
                          "(method ql_cl_tl_escape; kernels.policy_episode)")
+    ap.add_argument("--allocation", choices=allocation.ALLOCATIONS, default="queue",
+                    help="who takes which book: the fixed queue (default, robot i takes book i) or an auction at "
+                         "time 0, the lowest estimated cost (moves to the bay plus bay to delivery point) taking "
+                         "each book in turn (qlmujoco.fleet.allocation)")
     dep = ap.add_argument_group("departures from the authors' code (train.RULES, rules.RULES; README)")
     dep.add_argument("--stage4-books", choices=("table5", "authors"), default="table5",
                      help="books per stage-4 level: Table 5's 3/4/5 (default) or the authors' code's 4/6/8")
@@ -150,6 +156,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     except (MapError, OSError, ValueError) as exc:
         ap.error(f"--library: {exc}")
     free = args.library_map.n_nodes
+    if args.allocation == "auction" and args.robots[-1] > args.books:
+        ap.error(f"--allocation auction: --robots {args.robots[-1]} is more than --books {args.books}; the auction "
+                 f"needs at least one book per robot (pass --robots up to {args.books}, or more --books)")
     if args.robots[-1] > free:
         ap.error(f"--robots {args.robots[-1]}: {args.library_map.name} has {free} free cells, so at most {free} robots")
     return args
@@ -171,7 +180,7 @@ def main(argv=None) -> dict:
 def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
     library = args.library_map
     say(f"{library.name}: {n_states(library):,} states; seeds {args.seeds}; {args.runs} streams of {args.books} books"
-        f" per fleet size {args.robots}; hand-over: {args.handover} ({load_start})")
+        f" per fleet size {args.robots}; hand-over: {args.handover}; allocation: {args.allocation} ({load_start})")
     say("preparing the fleet's compiled kernels ...")
     compile_s = train.warm_up(library)
     say(f"  ready in {compile_s:.1f} s")
@@ -193,7 +202,8 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
             "config": train_config(args).to_dict(), "compile_seconds": compile_s,
             "jobs": args.jobs, "backend": args.backend, "resumed": args.resume, "load_at_start": load_start,
             "n_states": n_states(library), "run_time_s": time.perf_counter() - t_start,
-            "eval_seed": args.eval_seed, "bay_order": args.bay_order, "livelock_rule": args.livelock_rule,
+            "eval_seed": args.eval_seed, "bay_order": args.bay_order, "allocation": args.allocation,
+            "livelock_rule": args.livelock_rule,
             "cbs_budgets": args.cbs_budgets,
             # the arrival check's final counts (the key keeps its old name, which the report reads)
             "certificate": {str(sd): ours[sd].get("not_arriving_final") for sd in ours},

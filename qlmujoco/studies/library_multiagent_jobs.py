@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from qlmujoco.fleet import bound, centralized, executor, lifelong, table, tasks, train
+from qlmujoco.fleet import allocation, bound, centralized, executor, lifelong, table, tasks, train
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards
@@ -56,9 +56,13 @@ def _runs_record(runs: list, max_steps: int, livelocks: bool = False) -> dict:
 
 def eval_tasks(library, task: dict, n: int, n_runs: int | None = None) -> list:
     """The evaluation streams of a job: its training seed's, or those of ``task["eval_seed"]``
-    (`tasks.evaluation_tasks`), with ``task["bay_order"]`` (default uniform)."""
-    return tasks.evaluation_tasks(library, n, task["runs"] if n_runs is None else n_runs, task["books"], task["seed"],
-                                  eval_seed=task.get("eval_seed"), bay_order=task.get("bay_order", "uniform"))
+    (`tasks.evaluation_tasks`), with ``task["bay_order"]`` (default uniform), the books handed out
+    by ``task["allocation"]`` (default queue; `qlmujoco.fleet.allocation`)."""
+    streams = tasks.evaluation_tasks(library, n, task["runs"] if n_runs is None else n_runs, task["books"],
+                                     task["seed"], eval_seed=task.get("eval_seed"),
+                                     bay_order=task.get("bay_order", "uniform"))
+    rule = task.get("allocation", "queue")
+    return streams if rule == "queue" else [allocation.allocate(library, t, rule) for t in streams]
 
 
 ESCAPE_PROBABILITY = 0.5
@@ -200,6 +204,8 @@ def job_list(args) -> list[dict]:
         base["eval_seed"] = args.eval_seed
     if args.bay_order != "uniform":
         base["bay_order"] = args.bay_order
+    if getattr(args, "allocation", "queue") != "queue":
+        base["allocation"] = args.allocation
     config = train_config(args).to_dict()
     out = []
     for s in args.seeds if not getattr(args, "no_learned", False) else ():

@@ -9,7 +9,7 @@ import numpy as np
 
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.files import write_text
-from qlmujoco.fleet import executor, table, tasks, train
+from qlmujoco.fleet import allocation, executor, table, tasks, train
 
 from .library_multiagent_jobs import train_config
 
@@ -32,7 +32,7 @@ def mujoco_outputs(args, files: RunFiles) -> None:
     q = _ours_table(args, seed)
 
     def runs_of(n, k=None):
-        return [executor.run_policy(library, q, t, handover=args.handover)
+        return [executor.run_policy(library, q, allocation.allocate(library, t, args.allocation), handover=args.handover)
                 for t in tasks.evaluation_tasks(library, n, k or args.runs, args.books, seed, eval_seed=args.eval_seed,
                                                 bay_order=args.bay_order)]
 

@@ -128,7 +128,7 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     """``label`` (what ran, `method_label`), ``training_episodes`` and ``training_seconds`` (every
     episode and second of the table's training: curriculum, stage 4, arrival-check repairs; 0 for
     the planners and the bound), ``eval_seed`` (None: the training seed's streams) and
-    ``bay_order``."""
+    ``bay_order`` and ``allocation`` (queue or auction, `qlmujoco.fleet.allocation`)."""
     base = rec["method"] if rec["method"] != ESCAPED else "ql_cl_tl"
     tr = training.get(base)
     rec["label"] = method_label(rec["method"], (tr or {}).get("config"), (tr or {}).get("episodes"),
@@ -137,6 +137,7 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     rec["training_seconds"] = float(tr["total_seconds"]) if tr else 0.0
     rec["eval_seed"] = getattr(args, "eval_seed", None)
     rec["bay_order"] = getattr(args, "bay_order", "uniform")
+    rec["allocation"] = getattr(args, "allocation", "queue")
 
 
 def add_common(rows: list[tuple[dict, dict]]) -> None:
