@@ -42,8 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .graph import ACTION_MODELS, UNREACHABLE, DistanceCache, Graph, PlanningTimeout, distances_to
-from .pibt import _pibt_step, check_follow, check_robots, warm_up
+from .graph import UNREACHABLE, DistanceCache, Graph, PlanningTimeout, distances_to
+from .pibt import LifelongPriorities, _pibt_step, check_follow, check_robots, warm_up
 
 
 class _Constraint:
@@ -186,7 +186,7 @@ def _needs(goals: np.ndarray) -> np.ndarray:
     return needs
 
 
-class LaCAMPlanner:
+class LaCAMPlanner(LifelongPriorities):
     """Lifelong LaCAM (module docstring), the `qlmujoco.mapf` calling convention.
 
     Args:
@@ -212,21 +212,9 @@ class LaCAMPlanner:
         self.graph: Graph | None = None
 
     def reset(self, graph: Graph, action_model: str, n_robots: int, seed: int) -> None:
-        if action_model not in ACTION_MODELS:
-            raise ValueError(f"action_model must be one of {ACTION_MODELS}, got {action_model!r}")
-        self.graph = graph
-        self.rotation = action_model == "rotation"
-        self.cache = DistanceCache(graph, action_model, self.cache_bytes)
-        self.n_robots = int(n_robots)
-        self.rng = np.random.default_rng(seed)
-        self.epsilon = self.rng.permutation(self.n_robots) / (self.n_robots + 1.0)
-        self.elapsed = np.zeros(self.n_robots, dtype=np.int64)
-        self._last_goals = np.full(self.n_robots, -1, dtype=np.int64)
-        self._occupied = np.full(graph.n_nodes, -1, dtype=np.int32)
-        self._reserved = np.full(graph.n_nodes, -1, dtype=np.int32)
+        super().reset(graph, action_model, n_robots, seed)
         self.last_status = ""
         self.last_nodes = 0
-        warm_up(self.rotation)
 
     def step(self, positions, headings, goals, time_limit_s: float = 1.0):
         """Next positions (int32 (n,)) and headings (int8 (n,), None for grid4), within
@@ -235,14 +223,11 @@ class LaCAMPlanner:
         if self.graph is None:
             raise RuntimeError("call reset(graph, action_model, n_robots, seed) first")
         pos, gl, hd = check_robots(self.graph, positions, goals, headings, self.rotation, self.n_robots)
-        fresh = (gl != self._last_goals) | (pos == gl)
-        self.elapsed = np.where(fresh, 0, self.elapsed + 1)
-        self._last_goals = gl.copy()
+        priority = self.priorities(pos, gl)  # PIBTPlanner's: a fixed tie-break keeps the order
         slots = self.cache.slots(gl)
         table = self.cache.table
         table = table.reshape(table.shape[0], table.shape[1], -1)
         head = hd if self.rotation else None
-        priority = self.elapsed + self.epsilon  # PIBTPlanner's: a fixed tie-break keeps the order
         deadline = started + self.time_fraction * time_limit_s
         result = search(self.graph, table, slots, pos, head, gl, _needs(gl), priority, self._follow, self.rng,
                         deadline, self._occupied, self._reserved)

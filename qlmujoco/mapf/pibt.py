@@ -309,7 +309,44 @@ def check_robots(graph: Graph, positions, goals, headings, rotation: bool, n_rob
     return pos, gl, hd
 
 
-class PIBTPlanner:
+class LifelongPriorities:
+    """What PIBT and LaCAM keep across the steps of a lifelong run: the distance tables, the
+    seeded generator, and the paper's priorities (steps since the robot's goal last changed or
+    was reached, plus a fixed per-robot tie-break in [0, 1)). `PIBTPlanner` and
+    `qlmujoco.mapf.lacam.LaCAMPlanner` share it; ``tiebreak`` "seeded" draws the tie-break from
+    ``seed``, "index" takes robot i's as i / (n + 1)."""
+
+    tiebreak = "seeded"
+    cache_bytes = 256 * 2**20
+
+    def reset(self, graph: Graph, action_model: str, n_robots: int, seed: int) -> None:
+        if action_model not in ACTION_MODELS:
+            raise ValueError(f"action_model must be one of {ACTION_MODELS}, got {action_model!r}")
+        self.graph = graph
+        self.rotation = action_model == "rotation"
+        self.cache = DistanceCache(graph, action_model, self.cache_bytes)
+        self.n_robots = int(n_robots)
+        self.rng = np.random.default_rng(seed)
+        if self.tiebreak == "seeded":
+            self.epsilon = self.rng.permutation(self.n_robots) / (self.n_robots + 1.0)
+        else:
+            self.epsilon = np.arange(self.n_robots) / (self.n_robots + 1.0)
+        self.elapsed = np.zeros(self.n_robots, dtype=np.int64)
+        self._last_goals = np.full(self.n_robots, -1, dtype=np.int64)
+        self._occupied = np.full(graph.n_nodes, -1, dtype=np.int32)
+        self._reserved = np.full(graph.n_nodes, -1, dtype=np.int32)
+        warm_up(self.rotation)
+
+    def priorities(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Update and return eta + epsilon: eta counts the steps since the robot last stood on
+        its goal or was given a new one."""
+        fresh = (goals != self._last_goals) | (positions == goals)
+        self.elapsed = np.where(fresh, 0, self.elapsed + 1)
+        self._last_goals = goals.copy()
+        return self.elapsed + self.epsilon
+
+
+class PIBTPlanner(LifelongPriorities):
     """Lifelong PIBT (module docstring): ``reset(graph, action_model, n_robots, seed)``, then
     ``step(positions, headings, goals, time_limit_s)`` each step.
 
@@ -339,32 +376,6 @@ class PIBTPlanner:
         self.candidate_rank = candidate_rank
         self.cache_bytes = cache_bytes
         self.graph: Graph | None = None
-
-    def reset(self, graph: Graph, action_model: str, n_robots: int, seed: int) -> None:
-        if action_model not in ACTION_MODELS:
-            raise ValueError(f"action_model must be one of {ACTION_MODELS}, got {action_model!r}")
-        self.graph = graph
-        self.rotation = action_model == "rotation"
-        self.cache = DistanceCache(graph, action_model, self.cache_bytes)
-        self.n_robots = int(n_robots)
-        self.rng = np.random.default_rng(seed)
-        if self.tiebreak == "seeded":
-            self.epsilon = self.rng.permutation(self.n_robots) / (self.n_robots + 1.0)
-        else:
-            self.epsilon = np.arange(self.n_robots) / (self.n_robots + 1.0)
-        self.elapsed = np.zeros(self.n_robots, dtype=np.int64)
-        self._last_goals = np.full(self.n_robots, -1, dtype=np.int64)
-        self._occupied = np.full(graph.n_nodes, -1, dtype=np.int32)
-        self._reserved = np.full(graph.n_nodes, -1, dtype=np.int32)
-        warm_up(self.rotation)
-
-    def priorities(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
-        """Update and return eta + epsilon: eta counts the steps since the robot last stood on
-        its goal or was given a new one."""
-        fresh = (goals != self._last_goals) | (positions == goals)
-        self.elapsed = np.where(fresh, 0, self.elapsed + 1)
-        self._last_goals = goals.copy()
-        return self.elapsed + self.epsilon
 
     def step(self, positions, headings, goals, time_limit_s: float = 1.0):
         """Next positions (int32 (n,)) and headings (int8 (n,), None for grid4). PIBT is one
