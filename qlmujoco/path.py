@@ -107,18 +107,14 @@ def follow_actions(grid_map: GridMap, start: Pose, actions) -> tuple[np.ndarray,
     collisions = 0
     poses = [(row, col, heading)]
     for a in actions:
-        if a == FORWARD and n_headings == 8:  # no corner cutting (`search.can_step8`)
-            nxt = (row + int(DROW8[heading]), col + int(DCOL8[heading]))
-            if can_step8(grid_map.obstacles, row, col, heading):
-                row, col = nxt
-                k = grid_map.target_index(nxt)
-                if k is not None:
-                    visited |= 1 << k
+        if a == FORWARD:
+            if n_headings == 8:  # no corner cutting (`search.can_step8`)
+                nxt = (row + int(DROW8[heading]), col + int(DCOL8[heading]))
+                free = can_step8(grid_map.obstacles, row, col, heading)
             else:
-                collisions += 1
-        elif a == FORWARD:
-            nxt = (row + HEADING_DROW[heading], col + HEADING_DCOL[heading])
-            if grid_map.is_free(nxt):
+                nxt = (row + HEADING_DROW[heading], col + HEADING_DCOL[heading])
+                free = grid_map.is_free(nxt)
+            if free:
                 row, col = nxt
                 k = grid_map.target_index(nxt)
                 if k is not None:
