@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, dict, str]] = {
     "benchmark_physics": ("benchmark_physics", {}, "closed-loop physics speed, time-step study"),
     "benchmark_render": ("benchmark_render", {}, "off-screen rendering frame rate"),
     "benchmark_layout": ("benchmark_layout", {}, "fleet layout loading: distance tables, memory-budget refusal"),
+    "benchmark_optimal": ("benchmark_optimal", {}, "the exact optimum from every start: Dijkstra per start against one backward pass"),
     "benchmark_mapf": ("benchmark_mapf", {}, "large-fleet planners: PIBT and LaCAM step time at 100 to 1,000 robots"),
     "peer_check": ("peer_check", {}, "our PIBT and LaCAM against pymapf's on the same one-shot instances"),
     "report": ("report", {}, "one REPORT.md from every results/*/summary.json"),
