@@ -12,10 +12,10 @@ a 16 x 10 map with 4 targets).
 the terminal states over the reversed state graph (every start of a study in one pass), and
 `optimal_actions_from_costs` plans from any start by following that cost-to-go forward.
 
-On an 8-move MDP (`qlmujoco.diagonal`), whose forward cost depends on the move (sqrt(2) for a
-diagonal, plus the near-obstacle penalty), both searches read the MDP's ``action_cost`` table
-instead of the two constants (`_optimal_actions_table`, `_optimal_costs_table`: the same
-Dijkstra with the per-action cost).
+Every search reads the cost of action ``a`` in state ``s`` from one table (`action_costs`): the
+orthogonal model's two constants as one row shared by every state, or an 8-move MDP's
+(`qlmujoco.diagonal`) ``action_cost`` table, whose forward cost depends on the move (sqrt(2) for
+a diagonal, plus the near-obstacle penalty).
 
 `value_iteration` computes the optimal discounted Q-function of the same tables, the fixed point
 Q-learning converges to.
@@ -54,11 +54,12 @@ def walk_back_actions(parent, parent_action, s0, goal):
 
 
 @numba.njit(cache=True)
-def _optimal_actions(next_state, collision, terminal, s0, forward_cost, turn_cost):
-    """Dijkstra from ``s0`` to the nearest terminal state. Returns (actions, cost); actions is
-    empty and cost inf when no terminal state is reachable; ValueError when ``s0`` lies outside
-    the tables."""
-    n = next_state.shape[0]
+def _optimal_actions(next_state, collision, terminal, s0, cost):
+    """Dijkstra from ``s0`` to the nearest terminal state, action ``a`` of state ``s`` costing
+    ``cost[s * per_state, a]`` (`action_costs`). Returns (actions, cost); actions is empty and
+    cost inf when no terminal state is reachable; ValueError when ``s0`` lies outside the tables."""
+    n, n_actions = next_state.shape
+    per_state = 1 if cost.shape[0] > 1 else 0
     if not 0 <= s0 < n:
         raise ValueError("optimal_actions: start state outside the MDP's tables")
     dist = np.full(n, np.inf)
@@ -74,11 +75,11 @@ def _optimal_actions(next_state, collision, terminal, s0, forward_cost, turn_cos
         if terminal[s]:
             goal = s
             break
-        for a in range(3):
+        for a in range(n_actions):
             if collision[s, a]:
                 continue
             s2 = next_state[s, a]
-            d2 = d + (forward_cost if a == 0 else turn_cost)
+            d2 = d + cost[s * per_state, a]
             if d2 < dist[s2]:
                 dist[s2] = d2
                 parent[s2] = s
@@ -89,26 +90,35 @@ def _optimal_actions(next_state, collision, terminal, s0, forward_cost, turn_cos
     return walk_back_actions(parent, parent_action, s0, goal), dist[goal]
 
 
+def action_costs(mdp: MDP) -> np.ndarray:
+    """The cost of each action, float64: the MDP's ``action_cost`` table (S, A) where it prices
+    its actions one by one (moves=8), else one row (1, A) shared by every state: a forward move
+    (action 0) ``weights.forward_cost``, a turn ``weights.turn_cost``. The kernels read action
+    ``a`` of state ``s`` at ``[s * per_state, a]``, ``per_state`` 1 for a table, 0 for the row."""
+    if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
+        raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
+    if mdp.action_cost is not None:
+        return np.ascontiguousarray(mdp.action_cost, dtype=np.float64)
+    n_actions = mdp.next_state.shape[1]
+    return np.array([[mdp.weights.forward_cost] + [mdp.weights.turn_cost] * (n_actions - 1)], dtype=np.float64)
+
+
 def optimal_actions(mdp: MDP, s0: int) -> tuple[np.ndarray, float]:
     """Minimum-cost action sequence from state ``s0`` that visits every target.
 
     Returns:
         (actions int8 (n,), cost); cost is inf and actions empty when no such path exists.
     """
-    if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
-        raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
-    if mdp.action_cost is not None:
-        return _optimal_actions_table(mdp.next_state, mdp.collision, mdp.terminal, int(s0), mdp.action_cost)
-    return _optimal_actions(
-        mdp.next_state, mdp.collision, mdp.terminal, int(s0), mdp.weights.forward_cost, mdp.weights.turn_cost
-    )
+    return _optimal_actions(mdp.next_state, mdp.collision, mdp.terminal, int(s0), action_costs(mdp))
 
 
 @numba.njit(cache=True)
-def _optimal_costs(next_state, collision, terminal, forward_cost, turn_cost):
+def _optimal_costs(next_state, collision, terminal, cost):
     """Cost-to-go of every state: multi-source Dijkstra from the terminal states over the reversed
-    edges (a non-colliding action of a non-terminal state is an edge to its next state)."""
+    edges (a non-colliding action of a non-terminal state is an edge to its next state), action
+    ``a`` of state ``s`` costing ``cost[s * per_state, a]`` (`action_costs`)."""
     n, n_actions = next_state.shape
+    per_state = 1 if cost.shape[0] > 1 else 0
     indegree = np.zeros(n + 1, dtype=np.int64)
     for s in range(n):
         if terminal[s]:
@@ -127,7 +137,7 @@ def _optimal_costs(next_state, collision, terminal, forward_cost, turn_cost):
             if not collision[s, a]:
                 t = next_state[s, a]
                 pred[fill[t]] = s
-                pred_cost[fill[t]] = forward_cost if a == 0 else turn_cost
+                pred_cost[fill[t]] = cost[s * per_state, a]
                 fill[t] += 1
     dist = np.full(n, np.inf)
     heap = [(0.0, np.int64(0))]
@@ -152,20 +162,16 @@ def _optimal_costs(next_state, collision, terminal, forward_cost, turn_cost):
 def optimal_costs(mdp: MDP) -> np.ndarray:
     """Minimum cost from every state to a terminal state (every target visited): float64 (S,),
     inf where none is reachable. ``optimal_costs(mdp)[s0]`` equals ``optimal_actions(mdp, s0)[1]``."""
-    if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
-        raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
-    if mdp.action_cost is not None:
-        return _optimal_costs_table(mdp.next_state, mdp.collision, mdp.terminal, mdp.action_cost)
-    return _optimal_costs(mdp.next_state, mdp.collision, mdp.terminal, mdp.weights.forward_cost,
-                          mdp.weights.turn_cost)
+    return _optimal_costs(mdp.next_state, mdp.collision, mdp.terminal, action_costs(mdp))
 
 
 @numba.njit(cache=True)
-def _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost, actions):
+def _walk_costs(next_state, collision, terminal, cost_to_go, s0, cost, actions):
     """Follow ``cost_to_go`` from ``s0`` to a terminal state; returns the number of steps and
     writes the actions into ``actions`` when it is long enough (a first call with an empty array
     counts them). ValueError when a step does not lower the cost-to-go by its cost."""
     n, n_actions = next_state.shape
+    per_state = 1 if cost.shape[0] > 1 else 0
     steps = 0
     s = s0
     while not terminal[s]:
@@ -173,7 +179,7 @@ def _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, t
         for a in range(n_actions):
             if collision[s, a]:
                 continue
-            d = (forward_cost if a == 0 else turn_cost) + cost_to_go[next_state[s, a]]
+            d = cost[s * per_state, a] + cost_to_go[next_state[s, a]]
             if d < best:
                 best, best_a = d, a
         if best_a < 0 or not best <= cost_to_go[s] * (1.0 + 1e-12) or steps > n:
@@ -186,7 +192,7 @@ def _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, t
 
 
 @numba.njit(cache=True)
-def _follow_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost):
+def _follow_costs(next_state, collision, terminal, cost_to_go, s0, cost):
     """The actions from ``s0`` along ``cost_to_go`` (`_optimal_costs`): in each state the
     non-colliding action whose cost plus its next state's cost-to-go is least (the first such
     action on a tie), until a terminal state. Every step lowers the cost-to-go by the step's cost
@@ -197,10 +203,9 @@ def _follow_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost,
         raise ValueError("optimal_actions_from_costs: start state outside the MDP's tables")
     if not np.isfinite(cost_to_go[s0]):
         return np.empty(0, dtype=np.int8)
-    steps = _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost,
-                        np.empty(0, dtype=np.int8))
+    steps = _walk_costs(next_state, collision, terminal, cost_to_go, s0, cost, np.empty(0, dtype=np.int8))
     actions = np.empty(steps, dtype=np.int8)
-    _walk_costs(next_state, collision, terminal, cost_to_go, s0, forward_cost, turn_cost, actions)
+    _walk_costs(next_state, collision, terminal, cost_to_go, s0, cost, actions)
     return actions
 
 
@@ -213,14 +218,10 @@ def optimal_actions_from_costs(mdp: MDP, cost_to_go: np.ndarray, s0: int) -> tup
     Returns:
         (actions int8 (n,), cost); cost is inf and actions empty when no path visits every target.
     """
-    if mdp.weights.forward_cost <= 0 or mdp.weights.turn_cost <= 0:
-        raise ValueError("the exact optimum needs positive forward and turn costs (step and turn rewards < 0)")
-    if mdp.action_cost is not None:
-        raise ValueError("optimal_actions_from_costs: the MDP prices its actions by a table (moves=8); use optimal_actions")
+    cost = action_costs(mdp)
     if cost_to_go.shape != (mdp.n_states,):
         raise ValueError(f"cost_to_go must have one value per state ({mdp.n_states}), got shape {cost_to_go.shape}")
-    actions = _follow_costs(mdp.next_state, mdp.collision, mdp.terminal, cost_to_go, int(s0),
-                            mdp.weights.forward_cost, mdp.weights.turn_cost)
+    actions = _follow_costs(mdp.next_state, mdp.collision, mdp.terminal, cost_to_go, int(s0), cost)
     return actions, float(cost_to_go[int(s0)])
 
 
@@ -247,82 +248,3 @@ def value_iteration(mdp: MDP, gamma: float = 0.99, tol: float = 1e-9, max_iterat
 
 
 # ----------------------------------------------------------------------------------------------
-# The same searches with a per-action cost table (the 8-move model's `MDP.action_cost`)
-
-
-@numba.njit(cache=True)
-def _optimal_actions_table(next_state, collision, terminal, s0, cost):
-    """`_optimal_actions` with the cost of action ``a`` in state ``s`` read from ``cost[s, a]``."""
-    n, n_actions = next_state.shape
-    if not 0 <= s0 < n:
-        raise ValueError("optimal_actions: start state outside the MDP's tables")
-    dist = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    parent_action = np.zeros(n, dtype=np.int8)
-    dist[s0] = 0.0
-    heap = [(0.0, np.int64(s0))]
-    goal = -1
-    while len(heap) > 0:
-        d, s = heapq.heappop(heap)
-        if d > dist[s]:
-            continue
-        if terminal[s]:
-            goal = s
-            break
-        for a in range(n_actions):
-            if collision[s, a]:
-                continue
-            s2 = next_state[s, a]
-            d2 = d + cost[s, a]
-            if d2 < dist[s2]:
-                dist[s2] = d2
-                parent[s2] = s
-                parent_action[s2] = a
-                heapq.heappush(heap, (d2, np.int64(s2)))
-    if goal < 0:
-        return np.empty(0, dtype=np.int8), np.inf
-    return walk_back_actions(parent, parent_action, s0, goal), dist[goal]
-
-
-@numba.njit(cache=True)
-def _optimal_costs_table(next_state, collision, terminal, cost):
-    """`_optimal_costs` with the cost of action ``a`` in state ``s`` read from ``cost[s, a]``."""
-    n, n_actions = next_state.shape
-    indegree = np.zeros(n + 1, dtype=np.int64)
-    for s in range(n):
-        if terminal[s]:
-            continue
-        for a in range(n_actions):
-            if not collision[s, a]:
-                indegree[next_state[s, a] + 1] += 1
-    offsets = np.cumsum(indegree)
-    fill = offsets[:-1].copy()
-    pred = np.empty(offsets[-1], dtype=np.int32)
-    pred_cost = np.empty(offsets[-1], dtype=np.float64)
-    for s in range(n):
-        if terminal[s]:
-            continue
-        for a in range(n_actions):
-            if not collision[s, a]:
-                t = next_state[s, a]
-                pred[fill[t]] = s
-                pred_cost[fill[t]] = cost[s, a]
-                fill[t] += 1
-    dist = np.full(n, np.inf)
-    heap = [(0.0, np.int64(0))]
-    heap.pop()
-    for s in range(n):
-        if terminal[s]:
-            dist[s] = 0.0
-            heap.append((0.0, np.int64(s)))
-    while len(heap) > 0:
-        d, t = heapq.heappop(heap)
-        if d > dist[t]:
-            continue
-        for i in range(offsets[t], offsets[t + 1]):
-            s = pred[i]
-            d2 = d + pred_cost[i]
-            if d2 < dist[s]:
-                dist[s] = d2
-                heapq.heappush(heap, (d2, np.int64(s)))
-    return dist

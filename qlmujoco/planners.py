@@ -210,7 +210,9 @@ def plan_optimal(mdp: MDP, start: Pose, cost_to_go: np.ndarray | None = None) ->
     """The minimum-cost path from ``start`` under the MDP's reward weights: a Dijkstra search from
     ``start``, or, given ``cost_to_go`` (`exact.optimal_costs`, one backward pass for every start),
     a walk along it (`exact.optimal_actions_from_costs`; the same cost). The eight-move MDP, whose costs are
-    a table per action, is searched per start whatever ``cost_to_go`` says."""
+    a table per action, is searched per start whatever ``cost_to_go`` says: the walk would cost the
+    same, but it may pick another of several equal-cost paths, and the diagonal study's records
+    were made with the search (switching is a re-run of that study)."""
     reason = _cut_off(mdp.grid_map, start, mdp.n_headings)
     if reason:
         return _failed("optimal", start, reason)

@@ -204,7 +204,7 @@ class Planning:
             from .exact import optimal_costs
 
             mdp = self.mdp(spec)
-            if mdp.action_cost is not None:  # the eight-move MDP: a search per start
+            if mdp.action_cost is not None:  # the eight-move MDP: a search per start (`planners.plan_optimal`)
                 return plan_optimal(mdp, spec.pose)
             key = (spec.map_hash, spec.weights, spec.moves)
             if key not in self.costs:

@@ -73,3 +73,42 @@ def test_the_study_planner_uses_the_pass_and_matches_the_search_on_lars_map1():
         s0 = mdp.start_state(*start.cell, start.heading)
         assert a.success and b.success
         assert _cost_of(mdp, s0, a.actions) == pytest.approx(_cost_of(mdp, s0, b.actions))
+
+
+def _cost8_of(mdp, s0, actions):
+    """The actions' cost counted from the 8-move MDP's own ``action_cost`` table, state by state,
+    after checking that they are legal and end in a terminal state."""
+    s, cost = s0, 0.0
+    for a in actions:
+        assert not mdp.collision[s, a]
+        cost += mdp.action_cost[s, a]
+        s = mdp.next_state[s, a]
+    assert mdp.terminal[s]
+    return cost
+
+
+@pytest.mark.parametrize("name", ["turny", "dead_end"])
+@pytest.mark.parametrize("penalty", [0.0, -0.5])
+def test_the_eight_move_mdp_is_walked_too_and_costs_what_its_search_costs(name, penalty):
+    """The 8-move MDP prices each action from its table (sqrt(2) per diagonal, the near-obstacle
+    penalty): the pass, the walk and the per-start search all read it, state by state; a search
+    that read one state's row for every state would miss the counted cost."""
+    import dataclasses
+
+    from qlmujoco.mdp import RewardWeights
+
+    weights = dataclasses.replace(RewardWeights.preset("lars2023"), diagonal=penalty)
+    mdp = build_mdp(parse_map(MAPS[name], name=name), weights, moves=8)
+    costs = optimal_costs(mdp)
+    diagonal_used = False
+    for s0 in mdp.evaluation_starts():
+        want_actions, want = optimal_actions(mdp, int(s0))
+        got_actions, got = optimal_actions_from_costs(mdp, costs, int(s0))
+        assert got == pytest.approx(want, rel=1e-12)
+        assert _cost8_of(mdp, int(s0), got_actions) == pytest.approx(want)
+        assert _cost8_of(mdp, int(s0), want_actions) == pytest.approx(want)
+        s = int(s0)
+        for a in got_actions:  # a diagonal costs at least sqrt(2) forward moves
+            diagonal_used |= bool(mdp.action_cost[s, a] > 1.2 * mdp.weights.forward_cost)
+            s = mdp.next_state[s, a]
+    assert diagonal_used, "no optimal path took a diagonal: the maps do not test the diagonal cost"
