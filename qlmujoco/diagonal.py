@@ -31,7 +31,6 @@ diagonal movements near obstacles").
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from .search import DCOL8, DROW8, SQRT2
@@ -119,44 +118,6 @@ def forward_steps8(grid_map, weights):
         fwd_reward=fwd_reward,
         fwd_cost=np.where(blocked, np.inf, -fwd_reward),
     )
-
-
-@numba.njit(cache=True)
-def drive_cells8(cells, heading):
-    """Actions and poses that drive through consecutive 8-connected ``cells`` from ``heading``
-    (0..7), turning in place in 45-degree steps the shorter way before each move (left for a
-    reversal, as `planners.drive_cells` does).
-
-    Raises:
-        ValueError: ``cells`` is empty, or two consecutive cells are not 8-neighbours.
-    """
-    n = cells.shape[0]
-    if n == 0:
-        raise ValueError("drive_cells8: no cells")
-    actions = np.empty(5 * n, dtype=np.int8)
-    poses = np.empty((5 * n + 1, 3), dtype=np.int64)
-    poses[0, 0], poses[0, 1], poses[0, 2] = cells[0, 0], cells[0, 1], heading
-    m = 0
-    h = heading
-    for j in range(1, n):
-        dr, dc = cells[j, 0] - cells[j - 1, 0], cells[j, 1] - cells[j - 1, 1]
-        want = -1
-        for k in range(8):
-            if DROW8[k] == dr and DCOL8[k] == dc:
-                want = k
-        if want < 0:
-            raise ValueError("drive_cells8: consecutive cells are not 8-neighbours")
-        diff = (want - h) % 8
-        left = diff <= 4
-        for _ in range(diff if left else 8 - diff):
-            actions[m] = 1 if left else 2
-            h = (h + 1) % 8 if left else (h + 7) % 8
-            m += 1
-            poses[m, 0], poses[m, 1], poses[m, 2] = cells[j - 1, 0], cells[j - 1, 1], h
-        actions[m] = 0
-        m += 1
-        poses[m, 0], poses[m, 1], poses[m, 2] = cells[j, 0], cells[j, 1], h
-    return actions[:m].copy(), poses[: m + 1].copy()
 
 
 def path_diagonals(path, obstacles: np.ndarray) -> tuple[int, int]:

@@ -14,7 +14,7 @@
 On an 8-move MDP (`qlmujoco.diagonal`) every planner plans on the same action set: ``ql`` and
 ``optimal`` on its tables, the greedy baselines along 8-connected legs (`search.shortest_path8`: no
 corner cutting; Dijkstra and A* shortest in length, a diagonal sqrt(2) cells; BFS fewest moves)
-driven with 45-degree turns (`diagonal.drive_cells8`). Start poses then have 8 headings
+driven with 45-degree turns (`drive_cells` with 8 headings). Start poses then have 8 headings
 (``Pose(row, col, heading, 8)``).
 
 `planners_for` prepares all of them for one map, so that planning time excludes table loading and
@@ -33,8 +33,7 @@ from .grid import GridMap
 from .mdp import MDP, N_HEADINGS
 from .path import Path, Pose
 from .qlearning import ROLLOUT_COLLISION, ROLLOUT_OK, ROLLOUT_REASONS, check_q_shape, greedy_rollout
-from .diagonal import drive_cells8
-from .search import DCOL, DROW, SEARCHES, SEARCHES8, shortest_path
+from .search import DCOL8, DROW8, SEARCHES, SEARCHES8, shortest_path
 
 Planner = Callable[[Pose], Path]
 PLANNER_NAMES = ("ql", "dijkstra", "astar", "bfs", "optimal")
@@ -149,38 +148,39 @@ def _greedy_tour(method, obstacles, targets, start_r, start_c):
 
 
 @numba.njit(cache=True)
-def drive_cells(cells, heading):
-    """Actions and poses that drive through consecutive 4-connected ``cells`` from ``heading``,
-    turning in place before each move (left for +90 and 180 degrees, right for -90).
+def drive_cells(cells, heading, n_headings=4):
+    """Actions and poses that drive through consecutive ``cells`` from ``heading``, turning in
+    place before each move the shorter way, one turn action a 360 / ``n_headings`` degree step
+    (left on a reversal). ``n_headings`` 4: 4-connected cells, a turn 90 degrees (left for +90
+    and 180, right for -90); 8: 8-connected cells (`search.DROW8`), a turn 45 degrees.
 
     Raises:
-        ValueError: ``cells`` is empty, or two consecutive cells are not 4-neighbours.
+        ValueError: ``cells`` is empty, or two consecutive cells are not neighbours.
     """
     n = cells.shape[0]
     if n == 0:
         raise ValueError("drive_cells: no cells")
-    actions = np.empty(3 * n, dtype=np.int8)
-    poses = np.empty((3 * n + 1, 3), dtype=np.int64)
+    stride = 8 // n_headings
+    actions = np.empty((n_headings // 2 + 1) * n, dtype=np.int8)
+    poses = np.empty((actions.shape[0] + 1, 3), dtype=np.int64)
     poses[0, 0], poses[0, 1], poses[0, 2] = cells[0, 0], cells[0, 1], heading
     m = 0
     h = heading
     for j in range(1, n):
         dr, dc = cells[j, 0] - cells[j - 1, 0], cells[j, 1] - cells[j - 1, 1]
-        if abs(dr) + abs(dc) != 1:
-            raise ValueError("drive_cells: consecutive cells are not 4-neighbours")
-        want = 0
-        for k in range(4):
-            if DROW[k] == dr and DCOL[k] == dc:
+        want = -1
+        for k in range(n_headings):
+            if DROW8[k * stride] == dr and DCOL8[k * stride] == dc:
                 want = k
-        diff = (want - h) % 4
-        turns = 1 if diff == 1 else (2 if diff == 2 else (1 if diff == 3 else 0))
-        for _ in range(turns):
-            if diff == 3:
-                actions[m] = 2
-                h = (h + 3) % 4
-            else:
-                actions[m] = 1
-                h = (h + 1) % 4
+        if want < 0:
+            if n_headings == 4:
+                raise ValueError("drive_cells: consecutive cells are not 4-neighbours")
+            raise ValueError("drive_cells: consecutive cells are not 8-neighbours")
+        diff = (want - h) % n_headings
+        left = 2 * diff <= n_headings
+        for _ in range(diff if left else n_headings - diff):
+            actions[m] = 1 if left else 2
+            h = (h + 1) % n_headings if left else (h + n_headings - 1) % n_headings
             m += 1
             poses[m, 0], poses[m, 1], poses[m, 2] = cells[j - 1, 0], cells[j - 1, 1], h
         actions[m] = 0
@@ -202,7 +202,7 @@ def plan_greedy(grid_map: GridMap, start: Pose, search: str = "dijkstra", moves:
     cells, ok = _greedy_tour(method, grid_map.obstacles, targets, start.row, start.col)
     if not ok:
         return _failed(search, start, "a target cannot be reached")
-    actions, poses = drive_cells(cells, start.heading) if moves == 4 else drive_cells8(cells, start.heading)
+    actions, poses = drive_cells(cells, start.heading, moves)
     return Path(search, start, actions, poses, (1 << grid_map.n_targets) - 1, 0, None)
 
 

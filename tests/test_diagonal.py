@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from qlmujoco import Pose, build_mdp, parse_map
-from qlmujoco.diagonal import drive_cells8
+from qlmujoco.planners import drive_cells
 from qlmujoco.exact import optimal_actions, optimal_costs
 from qlmujoco.mdp import FORWARD, LEFT, RIGHT, RewardWeights
 from qlmujoco.metrics import path_metrics
@@ -200,11 +200,11 @@ def test_eight_connected_searches_and_the_45_degree_driver():
     cells = shortest_path8(DIJKSTRA8, free, 0, 0, 3, 2)
     steps = np.abs(np.diff(cells, axis=0)).sum(axis=1)
     assert len(cells) == 4 and sorted(steps.tolist()) == [1, 2, 2]
-    actions, poses = drive_cells8(np.array([[1, 1], [2, 2], [2, 3], [1, 3]]), 0)
+    actions, poses = drive_cells(np.array([[1, 1], [2, 2], [2, 3], [1, 3]]), 0, 8)
     # heading 0 -> 1 (one left), forward; 1 -> 2 (left), forward; 2 -> 4 (two lefts), forward.
     assert actions.tolist() == [LEFT, FORWARD, LEFT, FORWARD, LEFT, LEFT, FORWARD]
     assert poses[-1].tolist() == [1, 3, 4]
-    actions, _ = drive_cells8(np.array([[1, 1], [1, 0]]), 1)  # heading 1 -> 6: three rights
+    actions, _ = drive_cells(np.array([[1, 1], [1, 0]]), 1, 8)  # heading 1 -> 6: three rights
     assert actions.tolist() == [RIGHT, RIGHT, RIGHT, FORWARD]
 
 
