@@ -12,6 +12,11 @@ with stage 4's three, the 45 levels of section 3.4.1.
 Transfer (section 3.3.4.1, `transfer`): the target state gets 80 % of the source state's
 Q-values; in stage 4 (`transfer_to_neighbours`) an action onto an adjacent robot gets -100.
 
+The numbers (central bay, Recognition goals, levels, epochs, epsilon_max, stage 4's levels) are a
+`curriculum.Curriculum`: Tables 4 and 5 by default (`curriculum.table_curriculum`), or one
+generated from the layout (`curriculum.generated_curriculum`, its own GENERATION RULES); the
+order of stages, phases and transfers below is the same for both.
+
 RULES (what the text leaves open, chosen here):
 
 1. Levels: for each goal, the navigable nodes other than the goal, sorted by shortest-path
@@ -73,17 +78,20 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import certificate, checks, kernels
+from .curriculum import (TABLE_AUGMENTATION_EPOCHS, TABLE_EPSILON_MAX, TABLE_FLEET_LEVELS, TABLE_LEVELS,
+                         TABLE_RECOGNITION_EPOCHS, Curriculum, PhasePlan, distance_levels, level_pool, phase_goals,
+                         table_curriculum)
 from .executor import _arrays
 from .layout import N_ACTIONS, Library
 from .rules import MAX_FLEET_STEPS, MAX_TRAIN_STEPS, Rewards, n_states, stacked_manhattan
 from .tasks import CARRY, RETURN, STAGE_NAMES, TO_BAY
 
-N_LEVELS = 6
-RECOGNITION_EPOCHS = (50, 100, 150, 200, 250, 300)
-AUGMENTATION_EPOCHS = (200, 300, 400, 500, 600, 700)
-EPSILON_MAX = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5)
+N_LEVELS = TABLE_LEVELS
+RECOGNITION_EPOCHS = TABLE_RECOGNITION_EPOCHS
+AUGMENTATION_EPOCHS = TABLE_AUGMENTATION_EPOCHS
+EPSILON_MAX = TABLE_EPSILON_MAX
 EPSILON_MIN = 0.1
-FLEET_LEVELS = ((2, 3, 5000), (3, 4, 3000), (4, 5, 2000))
+FLEET_LEVELS = TABLE_FLEET_LEVELS
 """Table 5: (robots, books, epochs)."""
 FLEET_EPSILON = 0.2
 TRANSFER_FACTOR = 0.8
@@ -182,6 +190,7 @@ class TrainedFleet:
         certificate: the arrival check's counts (`certificate`) after every stage (``not_arriving``), at the end
             (``not_arriving_final``) and each check (``checks``); empty without ``certify``.
         check_seconds: wall time of the arrival check's checks, s.
+        curriculum: the `curriculum.Curriculum` that ran (None: no curriculum, plain Q-learning).
     """
 
     q: np.ndarray
@@ -196,6 +205,7 @@ class TrainedFleet:
     repairs: tuple[LevelRecord, ...] = ()
     certificate: dict = field(default_factory=dict)
     check_seconds: float = 0.0
+    curriculum: Curriculum | None = None
 
     @property
     def curriculum_seconds(self) -> float:
@@ -258,24 +268,6 @@ def transfer_to_neighbours(q: np.ndarray, factor: float = TRANSFER_FACTOR, block
     return written
 
 
-def distance_levels(library: Library, goal_nodes, n_levels: int = N_LEVELS) -> list[np.ndarray]:
-    """RULES 1: nodes other than the goal(s), by distance to the nearest goal, in ``n_levels`` parts."""
-    goal_nodes = np.atleast_1d(np.asarray(goal_nodes, dtype=np.int64))
-    dist = library.dist[goal_nodes].min(axis=0)
-    nodes = np.flatnonzero(dist > 0)
-    order = np.lexsort((nodes, dist[nodes]))
-    return np.array_split(nodes[order], n_levels)
-
-
-def _pool(library: Library, goals: list[tuple[np.ndarray, int, int, int]], level: int) -> np.ndarray:
-    """Rows (node, p, d, stage) of level ``level`` for each goal (goal nodes, p, d, stage)."""
-    rows = []
-    for goal_nodes, p, d, stage in goals:
-        part = distance_levels(library, goal_nodes)[level]
-        rows.append(np.stack([part, np.full_like(part, p), np.full_like(part, d), np.full_like(part, stage)], axis=1))
-    return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 4), dtype=np.int64)
-
-
 # ----------------------------------------------------------------------------------------------
 # The curriculum
 
@@ -328,11 +320,12 @@ class _Trainer:
         (self.repairs if repair else self.levels).append(
             LevelRecord(stage, phase, level, goal, episodes, seconds, int(seen.sum()), returns))
 
-    def phase(self, stage, phase, goal, goals, terminal) -> None:
-        epochs = RECOGNITION_EPOCHS if phase == "recognition" else AUGMENTATION_EPOCHS
-        for k in range(N_LEVELS):
-            self.run(stage, phase, k + 1, goal, self.config.episodes(epochs[k]), _pool(self.library, goals, k),
-                     EPSILON_MAX[k], EPSILON_MIN, terminal)
+    def phase(self, plan: PhasePlan, goal: str, goals, terminal) -> None:
+        """The levels of one phase of ``plan`` (`curriculum`): pools by distance to ``goals``."""
+        n = len(plan.epochs)
+        for k in range(n):
+            self.run(plan.stage, plan.phase, k + 1, goal, self.config.episodes(plan.epochs[k]),
+                     level_pool(self.library, goals, k, n), plan.eps_max[k], EPSILON_MIN, terminal)
 
     def transfer(self, name: str, source: np.ndarray, target: np.ndarray) -> None:
         self.transfers.append((name, transfer(self.q, source, target)))
@@ -439,88 +432,104 @@ class _Trainer:
                 "encounters": int(self.encounter_rows().shape[0]) if self._encounters is not None else None,
                 "checks": self.checks}
 
-    def result(self, method: str, seed: int) -> "TrainedFleet":
+    def result(self, method: str, seed: int, curriculum: Curriculum | None = None) -> "TrainedFleet":
         counts = tuple((k, int(v.sum())) for k, v in self.phase_visited.items())
         return TrainedFleet(self.q, tuple(self.levels), tuple(self.transfers), self.visited, self.config,
                             method, seed, self.library.content_hash, counts, tuple(self.repairs),
-                            self.certificate_record(), self.check_seconds)
+                            self.certificate_record(), self.check_seconds, curriculum)
 
 
 _TERMINAL = {TO_BAY: kernels.PICKUP, CARRY: kernels.DELIVERY, RETURN: kernels.FINISH}
 """The event that ends a single-robot episode of each task stage."""
 
 
-def _recognition_delivery(library: Library) -> dict[int, int]:
-    """RULES 2: per floor, the delivery point nearest the central bay."""
-    central = library.bay_nodes[library.central_bay]
-    out = {}
-    for f in range(library.n_floors):
-        idx = [i for i, c in enumerate(library.delivery) if c[0] == f]
-        if idx:
-            out[f] = min(idx, key=lambda i: (library.dist[central, library.delivery_nodes[i]], i))
-    return out
-
-
 def train_curriculum(library: Library, config: TrainConfig = TrainConfig(), seed: int = 0,
-                     stages: tuple[int, ...] = (1, 2, 3, 4)) -> TrainedFleet:
+                     stages: tuple[int, ...] = (1, 2, 3, 4), curriculum: Curriculum | None = None) -> TrainedFleet:
     """Stages 1 to 4 of section 3.3 (module doc and RULES) on one shared table, each followed by
-    the arrival check and its forced-start training with ``config.certify`` (RULES 10)."""
-    _check_training(library, config, seed, fleet_levels=4 in stages)
+    the arrival check and its forced-start training with ``config.certify`` (RULES 10).
+
+    ``curriculum`` (`qlmujoco.fleet.curriculum`) gives the central bay, the Recognition goals,
+    each phase's levels and epochs and stage 4's levels; None is Tables 4 and 5 with
+    ``config.fleet_levels`` (`curriculum.table_curriculum`). Stage 4's epochs are multiplied by
+    ``config.fleet_scale`` for every curriculum."""
+    where = "config.fleet_levels" if curriculum is None else "curriculum.fleet_levels"
+    _check_training(library, config, seed)
+    if curriculum is None:
+        _check_fleet_levels(library, config.fleet_levels if 4 in stages else (), where)
+        curriculum = table_curriculum(library, config.fleet_levels)
+    _check_curriculum(library, curriculum)
+    _check_fleet_levels(library, curriculum.fleet_levels if 4 in stages else (), where)
     if not set(stages) <= {1, 2, 3, 4}:
         raise ValueError(f"stages must be drawn from 1, 2, 3, 4, got {tuple(stages)}")
     tr = _Trainer(library, config, seed)
-    lib, nodes = library, np.arange(library.n_nodes)
-    pc = library.central_bay
-    nb, nd = len(library.bays), len(library.delivery)
     if 1 in stages:
-        for f, d0 in _recognition_delivery(library).items():
-            on_floor = [i for i, c in enumerate(library.delivery) if c[0] == f]
-            tr.phase(1, "recognition", f"delivery {d0} (floor {f})",
-                     [(lib.delivery_nodes[d0], pc, d0, CARRY)], kernels.DELIVERY)
-            others = [i for i in on_floor if i != d0]
-            src = states(lib, nodes[:, None], pc, d0, CARRY)
-            dst = states(lib, nodes[:, None], pc, np.array(others)[None, :], CARRY) if others else src[:0]
-            tr.transfer(f"T: delivery {d0} -> floor {f}'s delivery points", np.repeat(src, len(others)), dst)
-            tr.phase(1, "augmentation", f"floor {f} delivery points",
-                     [(lib.delivery_nodes[i], pc, i, CARRY) for i in on_floor], kernels.DELIVERY)
-        others = np.array([b for b in range(nb) if b != pc])
-        n_, d_, p_ = np.meshgrid(nodes, np.arange(nd), others, indexing="ij")
-        tr.transfer("T: central bay -> other bays (carrying)",
-                    states(lib, n_, pc, d_, CARRY), states(lib, n_, p_, d_, CARRY))
-        if config.certify:
-            tr.certify(1)
-    d_fix = 0
+        _stage_1(tr, curriculum)
     if 2 in stages:
-        tr.phase(2, "recognition", "central bay", [(lib.bay_nodes[pc], pc, d_fix, TO_BAY)], kernels.PICKUP)
-        others = np.array([b for b in range(nb) if b != pc])
-        n_, p_ = np.meshgrid(nodes, others, indexing="ij")
-        tr.transfer("T: central bay -> other bays (pick-up)",
-                    states(lib, n_, pc, d_fix, TO_BAY), states(lib, n_, p_, d_fix, TO_BAY))
-        tr.phase(2, "augmentation", "all bays",
-                 [(lib.bay_nodes[b], b, d_fix, TO_BAY) for b in range(nb)], kernels.PICKUP)
-        n_, p_, d_ = np.meshgrid(nodes, np.arange(nb), np.arange(nd), indexing="ij")
-        tr.transfer("T: delivery point 0 -> all (pick-up)",
-                    states(lib, n_, p_, d_fix, TO_BAY), states(lib, n_, p_, d_, TO_BAY))
-        if config.certify:
-            tr.certify(2)
+        _stage_2(tr, curriculum)
     if 3 in stages:
-        tr.transfer("T: pick-up at the central bay -> return",
-                    states(lib, nodes, pc, d_fix, TO_BAY), states(lib, nodes, pc, d_fix, RETURN))
-        tr.phase(3, "augmentation", "any bay", [(lib.bay_nodes, pc, d_fix, RETURN)], kernels.FINISH)
-        n_, p_, d_ = np.meshgrid(nodes, np.arange(nb), np.arange(nd), indexing="ij")
-        tr.transfer("T: return -> all bays and delivery points",
-                    states(lib, n_, pc, d_fix, RETURN), states(lib, n_, p_, d_, RETURN))
-        if config.certify:
-            tr.certify(3)
+        _stage_3(tr, curriculum)
     if 4 in stages:
         tr.transfers.append(("T: no robot around -> every neighbour pattern, -100 onto robots",
                              transfer_to_neighbours(tr.q)))
-        for k, (robots, books, epochs) in enumerate(config.fleet_levels):
+        for k, (robots, books, epochs) in enumerate(curriculum.fleet_levels):
             tr.run(4, "fleet", k + 1, f"{robots} robots, {books} books", config.episodes(epochs * config.fleet_scale),
                    None, FLEET_EPSILON, FLEET_EPSILON, kernels.FINISH, robots, books, MAX_FLEET_STEPS)
         if config.certify:
             tr.certify(4)
-    return tr.result("ql_cl_tl", seed)
+    return tr.result("ql_cl_tl", seed, curriculum)
+
+
+def _stage_1(tr: "_Trainer", cur: Curriculum) -> None:
+    """Delivery: per floor Recognition, T1 / T2, Augmentation; then T3 (RULES 2 and 4)."""
+    lib, nodes = tr.library, np.arange(tr.library.n_nodes)
+    pc, nb, nd = cur.central_bay, len(lib.bays), len(lib.delivery)
+    for f, d0 in cur.recognition_delivery:
+        on_floor = [i for i, c in enumerate(lib.delivery) if c[0] == f]
+        tr.phase(cur.plan(1, "recognition", f), f"delivery {d0} (floor {f})",
+                 phase_goals(lib, cur, 1, "recognition", f), kernels.DELIVERY)
+        others = [i for i in on_floor if i != d0]
+        src = states(lib, nodes[:, None], pc, d0, CARRY)
+        dst = states(lib, nodes[:, None], pc, np.array(others)[None, :], CARRY) if others else src[:0]
+        tr.transfer(f"T: delivery {d0} -> floor {f}'s delivery points", np.repeat(src, len(others)), dst)
+        tr.phase(cur.plan(1, "augmentation", f), f"floor {f} delivery points",
+                 phase_goals(lib, cur, 1, "augmentation", f), kernels.DELIVERY)
+    others = np.array([b for b in range(nb) if b != pc])
+    n_, d_, p_ = np.meshgrid(nodes, np.arange(nd), others, indexing="ij")
+    tr.transfer("T: central bay -> other bays (carrying)",
+                states(lib, n_, pc, d_, CARRY), states(lib, n_, p_, d_, CARRY))
+    if tr.config.certify:
+        tr.certify(1)
+
+
+def _stage_2(tr: "_Trainer", cur: Curriculum) -> None:
+    """Pick-up: Recognition at the central bay, T4, Augmentation at every bay, T5 (RULES 2 and 4)."""
+    lib, nodes = tr.library, np.arange(tr.library.n_nodes)
+    pc, d_fix, nb, nd = cur.central_bay, cur.fixed_delivery, len(lib.bays), len(lib.delivery)
+    tr.phase(cur.plan(2, "recognition"), "central bay", phase_goals(lib, cur, 2, "recognition"), kernels.PICKUP)
+    others = np.array([b for b in range(nb) if b != pc])
+    n_, p_ = np.meshgrid(nodes, others, indexing="ij")
+    tr.transfer("T: central bay -> other bays (pick-up)",
+                states(lib, n_, pc, d_fix, TO_BAY), states(lib, n_, p_, d_fix, TO_BAY))
+    tr.phase(cur.plan(2, "augmentation"), "all bays", phase_goals(lib, cur, 2, "augmentation"), kernels.PICKUP)
+    n_, p_, d_ = np.meshgrid(nodes, np.arange(nb), np.arange(nd), indexing="ij")
+    tr.transfer(f"T: delivery point {d_fix} -> all (pick-up)",
+                states(lib, n_, p_, d_fix, TO_BAY), states(lib, n_, p_, d_, TO_BAY))
+    if tr.config.certify:
+        tr.certify(2)
+
+
+def _stage_3(tr: "_Trainer", cur: Curriculum) -> None:
+    """Return: T6, Augmentation to any bay, T7 (RULES 4)."""
+    lib, nodes = tr.library, np.arange(tr.library.n_nodes)
+    pc, d_fix, nb, nd = cur.central_bay, cur.fixed_delivery, len(lib.bays), len(lib.delivery)
+    tr.transfer("T: pick-up at the central bay -> return",
+                states(lib, nodes, pc, d_fix, TO_BAY), states(lib, nodes, pc, d_fix, RETURN))
+    tr.phase(cur.plan(3, "augmentation"), "any bay", phase_goals(lib, cur, 3, "augmentation"), kernels.FINISH)
+    n_, p_, d_ = np.meshgrid(nodes, np.arange(nb), np.arange(nd), indexing="ij")
+    tr.transfer("T: return -> all bays and delivery points",
+                states(lib, n_, pc, d_fix, RETURN), states(lib, n_, p_, d_, RETURN))
+    if tr.config.certify:
+        tr.certify(3)
 
 
 def train_plain(library: Library, episodes: int, config: TrainConfig = TrainConfig(), seed: int = 0) -> TrainedFleet:
@@ -580,8 +589,34 @@ def _check_training(library: Library, config: TrainConfig, seed: int, fleet_leve
     if not isinstance(config, TrainConfig):
         raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
     checks.rewards(config.rewards, "config.rewards")
-    for k, level in enumerate(config.fleet_levels if fleet_levels else ()):
-        where = f"config.fleet_levels[{k}]"
+    if fleet_levels:
+        _check_fleet_levels(library, config.fleet_levels, "config.fleet_levels")
+
+
+def _check_curriculum(library: Library, cur: Curriculum) -> None:
+    """A curriculum that fits ``library``: its bays, delivery points and floors exist and it has
+    every phase stages 1 to 3 run (checked before any training)."""
+    if not isinstance(cur, Curriculum):
+        raise TypeError(f"curriculum must be a Curriculum, got {type(cur).__name__}")
+    nb, nd = len(library.bays), len(library.delivery)
+    if not 0 <= cur.central_bay < nb or not 0 <= cur.fixed_delivery < nd:
+        raise ValueError(f"curriculum {cur.name!r}: central bay {cur.central_bay} or fixed delivery point "
+                         f"{cur.fixed_delivery} is not in {library.name} ({nb} bays, {nd} delivery points)")
+    floors = sorted({c[0] for c in library.delivery})
+    if sorted(f for f, _ in cur.recognition_delivery) != floors or not all(
+            0 <= d < nd and library.delivery[d][0] == f for f, d in cur.recognition_delivery):
+        raise ValueError(f"curriculum {cur.name!r}: recognition delivery points {cur.recognition_delivery} are not "
+                         f"one delivery point of {library.name} on each of its floors {floors}")
+    keys = [(1, ph, f) for f in floors for ph in ("recognition", "augmentation")]
+    keys += [(2, "recognition", None), (2, "augmentation", None), (3, "augmentation", None)]
+    for key in keys:
+        cur.plan(*key)
+
+
+def _check_fleet_levels(library: Library, levels, name: str) -> None:
+    """Stage 4's (robots, books, epochs), ``name`` in the message."""
+    for k, level in enumerate(levels):
+        where = f"{name}[{k}]"
         if len(level) != 3:
             raise ValueError(f"{where} must be (robots, books, epochs), got {level!r}")
         # distinct start nodes are drawn for the robots: more robots than cells would never end
