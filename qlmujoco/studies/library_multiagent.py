@@ -57,6 +57,7 @@ from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_bud
                                         table_livelocks, table_plain_curve, table_seeds)
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.fleet import allocation, tasks, train
+from qlmujoco.fleet.curriculum import CURRICULA
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import load_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
@@ -93,6 +94,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="multiply every training budget (default 1: the dissertation's; smaller for quick checks)")
     ap.add_argument("--fleet-scale", type=finite("--fleet-scale", 0), default=train.FLEET_SCALE,
                     help=f"multiply stage 4's budget (default {train.FLEET_SCALE:g}; 1 is Table 5's, train.RULES 11)")
+    ap.add_argument("--curriculum", choices=CURRICULA, default="table",
+                    help="stages 1-4's numbers: table (Tables 4 and 5, default) or generated from the layout "
+                         "(qlmujoco.fleet.curriculum; docs/curriculum.md)")
     ap.add_argument("--no-certify", action="store_true",
                     help="no arrival check and no training from its failing states (train.RULES 10)")
     ap.add_argument("--encounter-sample", type=count("--encounter-sample"), default=None,
@@ -149,6 +153,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.cbs_budgets = list(dict.fromkeys(budgets))
     args.cbs_nodes = args.cbs_budgets[0]
     check_run_options(ap, args)
+    if args.curriculum == "generated" and args.stage4_books != "table5":
+        ap.error(f"--stage4-books {args.stage4_books}: the generated curriculum derives stage 4's books from the "
+                 "layout; pass --curriculum table or leave --stage4-books out")
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         ap.error(f"--video {args.video}: the name must end in .mp4")
     try:
@@ -203,7 +210,7 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
             "jobs": args.jobs, "backend": args.backend, "resumed": args.resume, "load_at_start": load_start,
             "n_states": n_states(library), "run_time_s": time.perf_counter() - t_start,
             "eval_seed": args.eval_seed, "bay_order": args.bay_order, "allocation": args.allocation,
-            "livelock_rule": args.livelock_rule,
+            "livelock_rule": args.livelock_rule, "curriculum": args.curriculum,
             "cbs_budgets": args.cbs_budgets,
             # the arrival check's final counts (the key keeps its old name, which the report reads)
             "certificate": {str(sd): ours[sd].get("not_arriving_final") for sd in ours},

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from qlmujoco.fleet import allocation, bound, centralized, executor, lifelong, table, tasks, train
+from qlmujoco.fleet import allocation, bound, centralized, curriculum, executor, lifelong, table, tasks, train
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards
@@ -105,7 +105,8 @@ def _learned_job(library, task: dict) -> dict:
     config = _config_of(task["config"])
     t0 = time.perf_counter()
     if task["method"] == "ql_cl_tl":
-        result = train.train_curriculum(library, config, task["seed"])
+        cur = curriculum.make_curriculum(task.get("curriculum", "table"), library, config.fleet_levels)
+        result = train.train_curriculum(library, config, task["seed"], curriculum=cur)
     elif task["method"].startswith("ql_plain_fleet"):
         result = train.train_plain_fleet(library, config.episodes(task["budget"]), config, task["seed"])
     else:
@@ -176,6 +177,7 @@ def training_record(result: train.TrainedFleet, wall_s: float) -> dict:
     stages_1_3 = sum(r.seconds for r in result.levels if r.stage in (1, 2, 3))
     return {
         "method": result.method, "seed": result.seed, "episodes": result.episodes,
+        "curriculum": result.curriculum.summary() if result.curriculum is not None else None,
         "levels": [r.summary() for r in result.levels], "repairs": [r.summary() for r in result.repairs],
         "returns": {f"{k:03d}_stage{r.stage}_{r.phase}_{r.level}": _rounded(r.returns)
                     for k, r in enumerate(_in_order(result))} if result.method == "ql_cl_tl" else {},
@@ -209,7 +211,9 @@ def job_list(args) -> list[dict]:
     config = train_config(args).to_dict()
     out = []
     for s in args.seeds if not getattr(args, "no_learned", False) else ():
-        out.append({**base, "kind": "learned", "method": "ql_cl_tl", "seed": s, "config": config,
+        # the default curriculum stays out of the job, so that the default run's job keys do not change
+        cur = {"curriculum": args.curriculum} if getattr(args, "curriculum", "table") != "table" else {}
+        out.append({**base, **cur, "kind": "learned", "method": "ql_cl_tl", "seed": s, "config": config,
                     "robots": args.robots, "runs": args.runs,
                     "table_path": str(args.out / "tables" / f"seed_{s:02d}.npz"),
                     **({"escape": ESCAPE_PROBABILITY} if args.livelock_rule == "escape" else {})})

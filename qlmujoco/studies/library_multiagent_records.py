@@ -128,7 +128,8 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     """``label`` (what ran, `method_label`), ``training_episodes`` and ``training_seconds`` (every
     episode and second of the table's training: curriculum, stage 4, arrival-check repairs; 0 for
     the planners and the bound), ``eval_seed`` (None: the training seed's streams) and
-    ``bay_order`` and ``allocation`` (queue or auction, `qlmujoco.fleet.allocation`)."""
+    ``bay_order`` and ``allocation`` (queue or auction, `qlmujoco.fleet.allocation`), ``curriculum``
+    (ours: ``table`` or ``generated``, `qlmujoco.fleet.curriculum`; None for the other methods)."""
     base = rec["method"] if rec["method"] != ESCAPED else "ql_cl_tl"
     tr = training.get(base)
     rec["label"] = method_label(rec["method"], (tr or {}).get("config"), (tr or {}).get("episodes"),
@@ -138,6 +139,9 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     rec["eval_seed"] = getattr(args, "eval_seed", None)
     rec["bay_order"] = getattr(args, "bay_order", "uniform")
     rec["allocation"] = getattr(args, "allocation", "queue")
+    rec["curriculum"] = ((tr or {}).get("curriculum") or {}).get("name", "table") if base == "ql_cl_tl" else None
+    if rec["curriculum"] == "generated":
+        rec["label"] = rec["label"].replace("ql_cl_tl", "ql_cl_tl (generated curriculum)", 1)
 
 
 def add_common(rows: list[tuple[dict, dict]]) -> None:
