@@ -308,20 +308,53 @@ def make_curriculum(name: str, library: Library, fleet_levels=TABLE_FLEET_LEVELS
     raise ValueError(f"curriculum must be one of {', '.join(CURRICULA)}, got {name!r}")
 
 
-def main(argv=None) -> None:
-    """Print both curricula of a library (``python -m qlmujoco.fleet.curriculum [MAP]``)."""
-    from .layout import load_library
+def route_report(library: Library, q: np.ndarray) -> dict[str, dict]:
+    """Per task stage of the single-robot states (`certificate.single_robot_check`, no robot
+    around): ``states``, ``arriving``, ``shortest`` (arriving by a shortest route) and
+    ``mean_excess`` (moves beyond the shortest route, over the arriving states)."""
+    from .certificate import NO_ARRIVAL, single_robot_check
+    from .tasks import STAGE_NAMES
 
-    argv = sys.argv[1:] if argv is None else argv
-    lib = load_library(argv[0] if argv else "library_2floor")
+    check = single_robot_check(library, q)
+    out = {}
+    for st in np.unique(check.rows[:, 3]):
+        sel = check.rows[:, 3] == st
+        arrive = sel & (check.steps != NO_ARRIVAL)
+        out[STAGE_NAMES[int(st)]] = {"states": int(sel.sum()), "arriving": int(arrive.sum()),
+                                     "shortest": int((arrive & (check.excess == 0)).sum()),
+                                     "mean_excess": float(check.excess[arrive].mean()) if arrive.any() else float("nan")}
+    return out
+
+
+def main(argv=None) -> int:
+    """Print both curricula of a library; with ``--tables``, each saved table's single-robot routes
+    (`route_report`). ``python -m qlmujoco.fleet.curriculum [--library MAP] [--tables T.npz ...]``."""
+    from ..cli import OneLineParser
+    from .layout import MapError, load_library
+    from .table import load_fleet_q
+
+    ap = OneLineParser(prog="python -m qlmujoco.fleet.curriculum", description=main.__doc__.splitlines()[0])
+    ap.add_argument("--library", default="library_2floor", help="library file or shipped name")
+    ap.add_argument("--tables", nargs="+", default=[], help="tables saved by the study (tables/seed_NN.npz)")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        lib = load_library(args.library)
+        tables = [(t, load_fleet_q(t, lib)[0]) for t in args.tables]
+    except (MapError, OSError, ValueError) as exc:
+        ap.error(str(exc))
     for c in (table_curriculum(lib), generated_curriculum(lib)):
         print(f"{c.name}: central bay {c.central_bay}, recognition {c.recognition_delivery}, fixed delivery "
               f"{c.fixed_delivery}; {c.n_levels} levels, {c.single_robot_epochs:,} episodes in stages 1-3")
         for p in c.phases:
             print(f"  stage {p.stage} {p.phase:12s} floor {p.floor}: epochs {list(p.epochs)}, "
                   f"eps_max {[round(e, 3) for e in p.eps_max]}")
-        print(f"  stage 4: {[(r, b, e) for r, b, e in c.fleet_levels]}")
+        print(f"  stage 4 (robots, books, epochs before --fleet-scale): {list(c.fleet_levels)}")
+    for path, q in tables:
+        print(f"{path}: single-robot states arriving / by a shortest route / mean excess moves")
+        for stage, r in route_report(lib, q).items():
+            print(f"  {stage:7s} {r['arriving']:5d} / {r['shortest']:5d} of {r['states']:5d}  {r['mean_excess']:.3f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
