@@ -49,9 +49,10 @@ G6. Fleet levels: one per fleet size from 2 to R = max(2, min(n_bays - 1, n_node
     of one task stage, whose 15 neighbour patterns stage 4 learns), shared in proportion to
     1 / robots and rounded up (Table 5 gives 5 : 3 : 2, 1 / robots 6 : 4 : 3).
 
-In the library G3 to G6 give 39 levels in stages 1 to 3 (5 or 6 a phase), 13,167 episodes there,
-and fleet levels 2, 3, 4 robots with 3, 4, 5 books for 4,588, 3,059 and 2,294 epochs
-(``python -m qlmujoco.fleet.curriculum``).
+In the library G1 and G2 give the hand-made choices (bay 2; 'd' and 'i'; 'd' fixed instead of
+'a'); G3 to G5 39 levels in stages 1 to 3 (5 or 6 a phase) and 8,302 episodes there (Tables 4
+and 5: 42 and 13,950); G6 fleet levels of 2, 3, 4 robots with 3, 4, 5 books for 4,587, 3,058 and
+2,294 epochs (Table 5: 5,000, 3,000, 2,000); ``python -m qlmujoco.fleet.curriculum`` prints both.
 """
 
 from __future__ import annotations
