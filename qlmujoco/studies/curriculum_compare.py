@@ -5,7 +5,8 @@
 and prints, for ours (``ql_cl_tl``), per fleet size: success over every run of every seed with
 its Wilson 95 % interval, steps per robot over the successful runs and over all runs (an
 unfinished robot at the 500-step cap), against Table 8's published values; then per run folder and
-seed the training episodes and seconds, and success pooled over the fleet sizes 1 to 9.
+seed the successful runs at each fleet size, the training episodes and seconds, and success pooled
+over the fleet sizes 1 to 9.
 """
 
 from __future__ import annotations
@@ -60,6 +61,17 @@ def training(groups: dict[str, list[dict]]) -> str:
     return "\n".join(lines)
 
 
+def per_seed(groups: dict[str, list[dict]]) -> str:
+    """Successful runs of each seed at each fleet size (of each seed's runs, 100 by default)."""
+    sizes = sorted({r["robots"] for recs in groups.values() for r in recs})
+    lines = [f"{'curriculum':10s} {'seed':>4s} " + " ".join(f"{n:>4d}" for n in sizes)]
+    for name, recs in groups.items():
+        for s in sorted({r["seed"] for r in recs}):
+            got = {r["robots"]: r["successful_runs"] for r in recs if r["seed"] == s}
+            lines.append(f"{name:10s} {s:4d} " + " ".join(f"{got.get(n, '-'):>4}" for n in sizes))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = OneLineParser(prog="python -m qlmujoco.studies.curriculum_compare", description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", type=Path, help="library_multiagent output folders (summary.json)")
@@ -73,6 +85,7 @@ def main(argv=None) -> int:
         for r in recs:
             groups.setdefault(r.get("curriculum", "table"), []).append(r)
     print(table(groups))
+    print(per_seed(groups))
     print(training(groups))
     return 0
 
