@@ -147,3 +147,30 @@ def test_a_bad_curriculum_option_is_one_line(argv, says, capsys):
         library_multiagent.parse_args(argv)
     err = capsys.readouterr().err
     assert exc.value.code == 2 and len(err.strip().splitlines()) == 1 and says in err, err
+
+
+def test_route_report_counts_arrivals_and_shortest_routes(tiny):
+    from qlmujoco.fleet.layout import N_ACTIONS
+    from qlmujoco.fleet.rules import n_states
+
+    q = np.zeros((n_states(tiny), N_ACTIONS))  # every action ties: the greedy robot waits, never arrives
+    report = cl.route_report(tiny, q)
+    # 13 nodes x 2 bays x 2 delivery points per task stage, less the states already at their goal
+    # (to bay: on the bay, 2 x 2 each; carrying: on the point, 2 x 2 each; return: on either bay)
+    assert {k: v["states"] for k, v in report.items()} == {"to_bay": 48, "carry": 48, "return": 44}
+    assert all(v["arriving"] == 0 and v["shortest"] == 0 and np.isnan(v["mean_excess"]) for v in report.values())
+
+
+def test_compare_pools_seeds_with_a_wilson_interval():
+    from qlmujoco.studies import curriculum_compare as cc
+
+    recs = [{"robots": 9, "seed": s, "runs": 100, "successful_runs": k, "steps_per_robot": st,
+             "steps_per_robot_all_runs": al, "training_episodes": 1, "training_seconds": 1.0}
+            for s, k, st, al in ((0, 99, 40.0, 41.0), (1, 97, 44.0, 47.0))]
+    row = cc.table({"generated": recs}).splitlines()[1].split()
+    # 196 of 200; Wilson with z = 1.96: (0.98 + z^2/400 -+ z sqrt(0.98 * 0.02 / 200 + z^2 / 160000)) / (1 + z^2/200)
+    z = 1.959963984540054
+    centre, half = 0.98 + z * z / 400, z * np.sqrt(0.98 * 0.02 / 200 + z * z / 160000)
+    lo, hi = (centre - half) / (1 + z * z / 200), (centre + half) / (1 + z * z / 200)
+    assert row[2] == "196/200" and row[3] == f"{100 * lo:.1f}-{100 * hi:.1f}"
+    assert row[4] == f"{(99 * 40 + 97 * 44) / 196:.2f}" and row[5] == "44.00"  # weighted by runs, not by seeds

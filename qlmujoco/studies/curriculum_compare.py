@@ -42,7 +42,8 @@ def table(groups: dict[str, list[dict]]) -> str:
             steps = sum(ok) / k if k else float("nan")
             all_runs = sum(r["steps_per_robot_all_runs"] * r["runs"] for r in rs) / runs
             pub = TABLE_8.get(n, (float("nan"), float("nan"), float("nan")))
-            lines.append(f"{name:10s} {n:6d} {k:4d}/{runs:<4d} {100 * lo:5.1f}-{100 * hi:5.1f} {steps:11.2f} "
+            ci = f"{100 * lo:.1f}-{100 * hi:.1f}"
+            lines.append(f"{name:10s} {n:6d} {k:4d}/{runs:<4d} {ci:>11s} {steps:11.2f} "
                          f"{all_runs:9.2f} {pub[2]:8.0f}% {pub[0]:7.2f}")
     return "\n".join(lines)
 
