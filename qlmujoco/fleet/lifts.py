@@ -116,11 +116,13 @@ class Car:
         self.riders: list[int] = []
         self.dest: dict[int, int] = {}
         self.queues: tuple[list[int], list[int]] = ([], [])
-        self.call_time: dict[int, float] = {}
+        self.call_time: dict[int, tuple[float, int]] = {}  # robot -> (time, order of the call)
+        self.calls = 0
 
     def call(self, robot: int, floor: int, now: float) -> None:
         self.queues[floor].append(robot)
-        self.call_time[robot] = now
+        self.calls += 1
+        self.call_time[robot] = (now, self.calls)
 
     def held(self) -> set:
         """The landing nodes held for the riders (rule 5)."""
@@ -141,8 +143,8 @@ class Car:
         if self.dispatched and not self.riders and now >= self.open_at and not self.queues[self.floor]:
             self.dispatched, self.free_at = False, max(self.open_at, self.last_event)
         if not self.dispatched and (self.queues[0] or self.queues[1]):
-            f = min((self.call_time[q[0]], k) for k, q in enumerate(self.queues) if q)[1]
-            start = max(self.free_at, self.call_time[self.queues[f][0]])
+            f = min((self.call_time[q[0]], k) for k, q in enumerate(self.queues) if q)[1]  # the oldest call
+            start = max(self.free_at, self.call_time[self.queues[f][0]][0])
             self.open_at = start + t.call_s + (t.travel_s if f != self.floor else 0.0)
             self.floor, self.dispatched = f, True
 

@@ -56,7 +56,7 @@ from .library_multiagent_records import build_records, published_efficiency  # n
 from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_budgets, table_certificate, table_common,
                                         table_livelocks, table_plain_curve, table_seeds)
 from qlmujoco.cli import RunFiles, say
-from qlmujoco.fleet import allocation, tasks, train
+from qlmujoco.fleet import allocation, lifts, tasks, train
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import load_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards, n_states
@@ -107,6 +107,19 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="who takes which book: the fixed queue (default, robot i takes book i) or an auction at "
                          "time 0, the lowest estimated cost (moves to the bay plus bay to delivery point) taking "
                          "each book in turn (qlmujoco.fleet.allocation)")
+    lift = ap.add_argument_group("lifts (section 4.3; qlmujoco.fleet.lifts.LIFT_RULES)")
+    lift.add_argument("--lifts", choices=lifts.LIFT_MODES, default="teleport",
+                      help="teleport: a channel ride is one move (Table 8, default); resource: each channel a lift "
+                           "car with call, door and travel times, a capacity, a queue at each landing and no contact "
+                           "inside the car (the learned fleets only; pass --no-centralized)")
+    defaults = lifts.LiftTimes()
+    lift.add_argument("--lift-capacity", type=count("--lift-capacity"), default=None,
+                      help=f"robots per car (--lifts resource; default {defaults.capacity})")
+    for name, what in (("call", "from dispatch to doors open"), ("door", "for a robot to enter or leave"),
+                       ("travel", "for one storey")):
+        lift.add_argument(f"--lift-{name}-s", type=finite(f"--lift-{name}-s", 0, low_open=False), default=None,
+                          help=f"seconds {what} (--lifts resource; default {getattr(defaults, name + '_s'):g}, an "
+                               f"assumption: docs/open_questions.md; grid step {lifts.STEP_S:g} s)")
     dep = ap.add_argument_group("departures from the authors' code (train.RULES, rules.RULES; README)")
     dep.add_argument("--stage4-books", choices=("table5", "authors"), default="table5",
                      help="books per stage-4 level: Table 5's 3/4/5 (default) or the authors' code's 4/6/8")
@@ -155,6 +168,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.library_map = load_library(args.library)
     except (MapError, OSError, ValueError) as exc:
         ap.error(f"--library: {exc}")
+    check_lifts(ap, args)
     free = args.library_map.n_nodes
     if args.allocation == "auction" and args.robots[-1] > args.books:
         ap.error(f"--allocation auction: --robots {args.robots[-1]} is more than --books {args.books}; the auction "
@@ -162,6 +176,29 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.robots[-1] > free:
         ap.error(f"--robots {args.robots[-1]}: {args.library_map.name} has {free} free cells, so at most {free} robots")
     return args
+
+
+def check_lifts(ap, args) -> None:
+    """``args.lift_times`` (`lifts.LiftTimes`, None for teleport); a lift option with ``--lifts
+    teleport``, or ``--lifts resource`` with a method it does not cover, is refused in one line."""
+    given = [f"--lift-{k.replace('_', '-')}" for k in ("capacity", "call_s", "door_s", "travel_s")
+             if getattr(args, f"lift_{k}") is not None]
+    args.lift_times = None
+    if args.lifts == "teleport":
+        if given:
+            ap.error(f"{given[0]} applies to --lifts resource only (with --lifts teleport a ride is one move)")
+        return
+    if not args.no_centralized:
+        ap.error("--lifts resource covers the learned fleets only (the centralized and lifelong planners plan a ride "
+                 "as one move): pass --no-centralized")
+    if args.livelock_rule != "none":
+        ap.error("--lifts resource: the livelock escape rule is not built for lifts (pass --livelock-rule none)")
+    d = lifts.LiftTimes()
+    args.lift_times = lifts.LiftTimes(
+        call_s=d.call_s if args.lift_call_s is None else args.lift_call_s,
+        door_s=d.door_s if args.lift_door_s is None else args.lift_door_s,
+        travel_s=d.travel_s if args.lift_travel_s is None else args.lift_travel_s,
+        capacity=d.capacity if args.lift_capacity is None else args.lift_capacity)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -180,7 +217,8 @@ def main(argv=None) -> dict:
 def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
     library = args.library_map
     say(f"{library.name}: {n_states(library):,} states; seeds {args.seeds}; {args.runs} streams of {args.books} books"
-        f" per fleet size {args.robots}; hand-over: {args.handover}; allocation: {args.allocation} ({load_start})")
+        f" per fleet size {args.robots}; hand-over: {args.handover}; allocation: {args.allocation}; lifts: {args.lifts}"
+        f"{'' if args.lift_times is None else ' ' + str(args.lift_times.to_dict())} ({load_start})")
     say("preparing the fleet's compiled kernels ...")
     compile_s = train.warm_up(library)
     say(f"  ready in {compile_s:.1f} s")
@@ -203,6 +241,7 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
             "jobs": args.jobs, "backend": args.backend, "resumed": args.resume, "load_at_start": load_start,
             "n_states": n_states(library), "run_time_s": time.perf_counter() - t_start,
             "eval_seed": args.eval_seed, "bay_order": args.bay_order, "allocation": args.allocation,
+            "lifts": args.lifts, "lift_times": None if args.lift_times is None else args.lift_times.to_dict(),
             "livelock_rule": args.livelock_rule,
             "cbs_budgets": args.cbs_budgets,
             # the arrival check's final counts (the key keeps its old name, which the report reads)

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from qlmujoco.fleet import allocation, bound, centralized, executor, lifelong, table, tasks, train
+from qlmujoco.fleet import allocation, bound, centralized, executor, lifelong, lifts, table, tasks, train
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, Rewards
@@ -79,7 +79,13 @@ def escape_seed(task: dict, run: int, n: int) -> int:
 def evaluate(library, q, task: dict, rewards, escape: float = 0.0) -> dict:
     """`_runs_record` of the greedy fleet of table ``q`` on the job's streams at every fleet size."""
     fleet = {}
+    times = lifts.LiftTimes(**task["lifts"]) if task.get("lifts") else None  # --lifts resource
     for n in task["robots"]:
+        if times is not None:
+            runs = [lifts.run_policy_lifts(library, q, t, times, handover=task["handover"]).run
+                    for t in eval_tasks(library, task, n)]
+            fleet[str(n)] = _runs_record(runs, MAX_FLEET_STEPS, livelocks=True)
+            continue
         runs = [executor.run_policy(library, q, t, rewards=rewards, handover=task["handover"], escape=escape,
                                     escape_seed=escape_seed(task, k, n) if escape else 0)
                 for k, t in enumerate(eval_tasks(library, task, n))]
@@ -206,6 +212,8 @@ def job_list(args) -> list[dict]:
         base["bay_order"] = args.bay_order
     if getattr(args, "allocation", "queue") != "queue":
         base["allocation"] = args.allocation
+    if getattr(args, "lift_times", None) is not None:
+        base["lifts"] = args.lift_times.to_dict()
     config = train_config(args).to_dict()
     out = []
     for s in args.seeds if not getattr(args, "no_learned", False) else ():

@@ -128,7 +128,9 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     """``label`` (what ran, `method_label`), ``training_episodes`` and ``training_seconds`` (every
     episode and second of the table's training: curriculum, stage 4, arrival-check repairs; 0 for
     the planners and the bound), ``eval_seed`` (None: the training seed's streams) and
-    ``bay_order`` and ``allocation`` (queue or auction, `qlmujoco.fleet.allocation`)."""
+    ``bay_order`` and ``allocation`` (queue or auction, `qlmujoco.fleet.allocation`), ``lifts`` (teleport
+    or resource, `qlmujoco.fleet.lifts`; with resource ``lift_call_s``, ``lift_door_s``,
+    ``lift_travel_s``, ``lift_capacity`` and ``lift_step_s``)."""
     base = rec["method"] if rec["method"] != ESCAPED else "ql_cl_tl"
     tr = training.get(base)
     rec["label"] = method_label(rec["method"], (tr or {}).get("config"), (tr or {}).get("episodes"),
@@ -138,6 +140,10 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     rec["eval_seed"] = getattr(args, "eval_seed", None)
     rec["bay_order"] = getattr(args, "bay_order", "uniform")
     rec["allocation"] = getattr(args, "allocation", "queue")
+    rec["lifts"] = getattr(args, "lifts", "teleport")
+    times = getattr(args, "lift_times", None)
+    if times is not None:  # --lifts resource: the lift's times (s), capacity and the grid step (s)
+        rec.update({f"lift_{k}": v for k, v in times.to_dict().items()})
 
 
 def add_common(rows: list[tuple[dict, dict]]) -> None:
