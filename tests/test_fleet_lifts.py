@@ -83,8 +83,11 @@ def test_capacity_two_takes_a_robot_that_calls_while_the_doors_are_open():
     slow = lifts.LiftTimes(call_s=3.0, door_s=12.0, travel_s=8.0, capacity=2)
     both = lifts.run_policy_lifts(LIB, _table(rules), _task([E0, x0]), slow, max_steps=5)
     assert (both.in_car[3] == [True, True]).all()
-    one = lifts.run_policy_lifts(LIB, _table(rules), _task([E0, x0]), lifts.LiftTimes(3.0, 12.0, 8.0, 1), max_steps=5)
+    one = lifts.run_policy_lifts(LIB, _table(rules), _task([E0, x0]), lifts.LiftTimes(3.0, 12.0, 8.0, 1), max_steps=8)
     assert one.in_car[3].tolist() == [True, False] and one.run.positions[3, 1] == E0
+    # full, it leaves when its doors close (15 s) though robot 1 waits: arrives 23 s, robot 0 out
+    # 12 s later, 35 s: step 7
+    assert one.run.positions[7:, 0].tolist() == [-1, E1]
 
 
 def test_blackout_and_the_held_exit_landing():
@@ -101,6 +104,33 @@ def test_blackout_and_the_held_exit_landing():
     assert pos[:3, 1].tolist() == [x0, x0, E0]  # enters the landing the step robot 0 boards
     assert pos[:6, 2].tolist() == [y1, x1, x1, x1, x1, x1]  # held: never on E1 while robot 0 rides
     assert pos[5, 0] == E1
+    rules[x1] = lambda bits: DOWN  # a robot that drives onto the held landing collides, as onto a robot
+    bad = lifts.run_policy_lifts(LIB, _table(rules), _task([E0, x0, y1]), max_steps=6)
+    assert bad.run.failure.startswith("collision: robot 2") and bad.run.positions.shape[0] == 3
+
+
+def test_a_rider_is_no_ones_neighbour_in_the_steps_after_it_boarded():
+    """Robot 1 calls on floor 0's landing and boards in step 1, after robot 0 (lower index, above
+    the landing) has decided; in step 2 robot 0 sees the landing empty and moves onto it."""
+    x0 = int(LIB.node((0, 7, 2)))
+    rules = {**ALWAYS_RIDE, x0: lambda bits: WAIT if bits & (1 << DOWN) else DOWN}
+    run = lifts.run_policy_lifts(LIB, _table(rules), _task([x0, E0]), max_steps=3)
+    assert run.run.positions[:, 0].tolist() == [x0, x0, x0, E0]
+    assert run.run.positions[2:, 1].tolist() == [-1, -1]
+
+
+def test_a_free_car_goes_to_the_oldest_call_when_it_is_free():
+    times = lifts.LiftTimes()
+    car = lifts.Car((E0, E1), times)
+    car.call(5, 1, 0.0)  # first call: floor 1, while the car (at floor 0) is not yet asked
+    car.call(6, 0, 0.0)
+    car.advance(0.0)
+    assert (car.floor, car.open_at) == (1, 0.0 + 3.0 + 8.0)
+    busy = lifts.Car((E0, E1), times)
+    busy.free_at = 20.0  # idle from 20 s on; a call at 10 s is served from then
+    busy.call(7, 0, 10.0)
+    busy.advance(20.0)
+    assert (busy.floor, busy.open_at) == (0, 23.0)
 
 
 def _shortest_path_table() -> np.ndarray:
@@ -174,3 +204,33 @@ def test_teleport_jobs_unchanged_and_resource_jobs_carry_the_lift():
                             "--lift-capacity", "2", "--lift-travel-s", "16"])
     assert res.lift_times == lifts.LiftTimes(travel_s=16.0, capacity=2)
     assert all(t["lifts"] == res.lift_times.to_dict() for t in job_list(res))
+
+
+def test_the_caption_names_each_lifts_riders_and_seconds_left():
+    assert lifts.lift_caption((((3,), (), 4.2), ((), (2, 5), 0.0))) == (
+        "lift A: robot 3, 4 s left   lift B: empty, robot 2, robot 5 waiting")
+    assert lifts.lift_caption((((), (), 0.0),)) == "lift A: free"
+    # seconds left of the log, by hand: called at 0 s, may leave at 19 s; at step 2 (10 s) 9 s left
+    run = lifts.run_policy_lifts(LIB, _table(ALWAYS_RIDE), _task([E0]), max_steps=4)
+    assert [entry[0][2] for entry in run.lift_log[2:5]] == pytest.approx([9.0, 4.0, 0.0])
+    assert run.lift_log[1][0][:2] == ((), (0,)) and run.lift_log[2][0][:2] == ((0,), ())
+
+
+def test_mujoco_parks_a_rider_for_its_whole_ride_and_puts_it_on_the_exit_landing():
+    """A hand-written ride: on floor 0's landing, two steps in the car (node -1), then on floor 1's."""
+    from qlmujoco.fleet import sim
+
+    stages = np.zeros((5, 1), dtype=np.int64)
+    run = executor.FleetRun(success=True, failure="", steps_per_robot=np.array([4]), total_steps=4,
+                            positions=np.array([[E0], [-1], [-1], [E1], [E1]]), books_delivered=0, stages=stages)
+    out = sim.simulate_fleet(LIB, run, record=True)
+    assert out["completed"], out["failure"]
+    traj = out["trajectory"]
+    adr = sim.compile_fleet_scene(LIB, 1, run.positions[0]).qpos_adr[0]
+    at = lambda t: traj["qpos"][np.searchsorted(traj["t"], t, side="right") - 1, adr: adr + 2]  # noqa: E731
+    steps = traj["step_times"]
+    assert at(steps[1] + 1.0)[0] == pytest.approx(sim.PARK_X)  # in the car during the ride
+    assert at(steps[2] + 1.0)[0] == pytest.approx(sim.PARK_X)
+    cell_s = sim.ELEVATOR_CELLS * sim.DEFAULT_CELL_SIZE / sim.SPEED  # each step of the ride a timed hold
+    assert np.diff(steps)[:3] == pytest.approx([cell_s] * 3, abs=0.1) and np.diff(steps)[3] < 1.0
+    assert at(steps[-1]) == pytest.approx(sim.node_xy(LIB, E1, sim.DEFAULT_CELL_SIZE), abs=1e-6)

@@ -181,8 +181,8 @@ class Car:
             return 0.0
         if any(self.dest[r] == self.floor for r in self.riders):
             return max(0.0, self.open_at + self.times.door_s - now)
-        depart = max(self.open_at + self.times.door_s, self.last_event, now)
-        return depart + self.times.travel_s + self.times.door_s - now
+        depart = max(self.open_at + self.times.door_s, self.last_event)  # its doors close (if no one else boards)
+        return max(0.0, depart + self.times.travel_s + self.times.door_s - now)
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +195,22 @@ class LiftRun:
     in_car: np.ndarray
     lift_log: tuple
     times: LiftTimes
+
+
+def lift_caption(entry: tuple) -> str:
+    """The fleet video's lift line for one time of `LiftRun.lift_log`: per lift (A, B, ...) its
+    riders and the seconds until the next may leave, or who waits for it, or "free"."""
+    parts = []
+    for k, (riders, queued, left) in enumerate(entry):
+        name = f"lift {chr(ord('A') + k)}"
+        if riders:
+            who = ("robot " if len(riders) == 1 else "robots ") + ", ".join(str(r) for r in riders)
+            parts.append(f"{name}: {who}, {left:.0f} s left")
+        elif queued:
+            parts.append(f"{name}: empty, " + ", ".join(f"robot {r}" for r in queued) + " waiting")
+        else:
+            parts.append(f"{name}: free")
+    return "   ".join(parts)
 
 
 def _crossing(library: Library) -> dict[int, tuple[int, int, int]]:

@@ -30,7 +30,10 @@ still. A robot that follows another into the cell it is leaving waits until the 
 execution of MAPF schedules in warehouses", IEEE RA-L 4(2)); robots that follow each other round
 a cycle all go at once. A channel move is an elevator ride: the robot leaves its channel cell at
 once (it is parked off the floor) and appears on the other floor's channel cell, same heading, at
-the end of the step, which lasts at least `ELEVATOR_CELLS` cells' drive (assumed: one). A robot
+the end of the step, which lasts at least `ELEVATOR_CELLS` cells' drive (assumed: one). With lifts
+as resources (`lifts`, a robot in a car has node -1) the ride is a timed hold: the robot is parked
+from the step it boards until the end of the step it leaves the car, and every step with a robot in
+a car lasts at least that long too. A robot
 that has finished leaves the floor the same way (the fleet's rule: finished robots occupy no
 cell).
 
@@ -80,6 +83,7 @@ from ..scene import (
 from ..simulate import REST_SPEED, SETTLE_LIMIT, servo_damping
 from .executor import FleetRun
 from .layout import Library
+from .lifts import lift_caption
 from .tasks import CARRY, DONE, TO_BAY
 
 P3DX_WIDTH = 0.381
@@ -329,7 +333,7 @@ def _start_yaws(library: Library, positions: np.ndarray, cell_size: float) -> np
         moves = np.flatnonzero(positions[1:, i] != positions[:-1, i])
         for k in moves:
             a, b = int(positions[k, i]), int(positions[k + 1, i])
-            if library.cell(a)[0] == library.cell(b)[0]:
+            if a >= 0 and b >= 0 and library.cell(a)[0] == library.cell(b)[0]:  # -1: in a lift car
                 (xa, ya), (xb, yb) = node_xy(library, a, cell_size), node_xy(library, b, cell_size)
                 out[i] = math.atan2(yb - ya, xb - xa)
                 break
@@ -560,6 +564,7 @@ def _drive(library: Library, run: FleetRun, fleet: _Fleet, record: bool):
     step_limit = STEP_TIME_FACTOR * (s / SPEED + math.pi * LOOKAHEAD / SPEED) + STEP_TIME_MARGIN
     controllers = [VectorFieldController() for _ in range(n)]
     on_floor = np.ones(n, dtype=bool)
+    car_yaw: dict[int, float] = {}  # lifts as resources: the heading of each robot in a car
     times, qpos, step_times = [0.0], [data.qpos.copy()] if record else [], []
 
     def stop(reason: str):
@@ -578,6 +583,13 @@ def _drive(library: Library, run: FleetRun, fleet: _Fleet, record: bool):
             a, b = int(positions[k, i]), int(positions[k + 1, i])
             if a == b:
                 continue
+            if b < 0:  # boards a lift car (`lifts`, node -1 while inside): parked, a timed hold
+                car_yaw[i] = fleet.pose(i)[2]
+                fleet.park(i)
+                continue
+            if a < 0:  # leaves the car: on its landing at the end of the step, as an elevator rider
+                riders.append((i, *node_xy(library, b, s), car_yaw.pop(i, 0.0)))
+                continue
             (xa, ya), (xb, yb) = node_xy(library, a, s), node_xy(library, b, s)
             if library.cell(a)[0] != library.cell(b)[0]:  # an elevator ride
                 riders.append((i, xb, yb, fleet.pose(i)[2]))
@@ -590,7 +602,8 @@ def _drive(library: Library, run: FleetRun, fleet: _Fleet, record: bool):
         gap = FOLLOW_GAP * s
         limit = step_limit * (1 + _longest_chain(gates))  # a follower waits for those ahead
         t0 = data.time
-        least = ELEVATOR_CELLS * s / SPEED if riders else 0.0
+        in_car = bool((positions[k] < 0).any() or (positions[k + 1] < 0).any())  # lifts as resources: a timed hold
+        least = ELEVATOR_CELLS * s / SPEED if riders or in_car else 0.0
         done_at: dict[int, float] = {}
         arrived: set[int] = set()
         while len(arrived) < len(movers) or data.time - t0 < least - 1e-9:
@@ -718,16 +731,20 @@ def books_delivered(run: FleetRun) -> np.ndarray:
 
 
 def fleet_caption(width: int, band: int, t: float, step: int, makespan: int, delivered: np.ndarray,
-                  n_books: int) -> np.ndarray:
+                  n_books: int, lifts: str = "") -> np.ndarray:
     """The fleet video's caption band (uint8, ``band`` x ``width`` x 3): the simulated time, the
     grid step, and the books each robot has delivered, each count beside a square of that
-    robot's colour, then the total."""
+    robot's colour, then the total; with ``lifts`` (`lifts.lift_caption`, lifts as resources)
+    that text on a second line."""
     from PIL import Image, ImageDraw
 
     image = Image.new("RGB", (width, band), (28, 28, 28))
     draw = ImageDraw.Draw(image)
-    font = caption_font(band)
-    white, mid = (255, 255, 255), band // 2
+    font = caption_font(band // 2 if lifts else band)
+    white, mid = (255, 255, 255), band // 4 if lifts else band // 2
+    if lifts:
+        draw.text((8, band * 3 // 4), lifts, font=font, fill=white, anchor="lm")
+        band = band // 2  # the squares of the first line
     text = f"t = {t:6.1f} s   step {step}/{makespan}   books delivered"
     draw.text((8, mid), text, font=font, fill=white, anchor="lm")
     x = 8 + draw.textlength(text, font=font) + band // 2
@@ -765,6 +782,7 @@ def render_fleet_video(
     height: int = HEIGHT,
     max_seconds: float | None = None,
     simulation: dict | None = None,
+    lift_log: tuple | None = None,
 ) -> dict:
     """Simulate ``run`` (`simulate_fleet` with ``record=True``) and write a top-down MP4 of it,
     off-screen (EGL; `render.open_renderer`, `render.write_video`): each robot in its own colour
@@ -778,6 +796,8 @@ def render_fleet_video(
         width, height: frame size, pixels, caption band included; multiples of 16.
         max_seconds: render only the first this many simulated seconds (None: all).
         simulation: a `simulate_fleet(..., record=True)` result of this run to reuse.
+        lift_log: `lifts.LiftRun.lift_log` of a run with lifts as resources: each lift's
+            occupancy in the caption (`lifts.lift_caption`); None with teleporting lifts.
 
     Returns:
         The simulation's dict (with ``video`` = the path and ``frames`` = the frame count).
@@ -815,8 +835,9 @@ def render_fleet_video(
                 if labels is None:  # the camera is fixed
                     labels = floor_labels(library, renderer.scene, scene.cell_size, width, view_h)
                 view = draw_overlay(renderer.render(), labels, None)
-                yield np.vstack([fleet_caption(width, band, float(t), int(step), run.makespan, delivered[step], n_books),
-                                 view])
+                occupancy = "" if lift_log is None else lift_caption(lift_log[step])
+                yield np.vstack([fleet_caption(width, band, float(t), int(step), run.makespan, delivered[step], n_books,
+                                               occupancy), view])
 
     write_video(frames(), path, fps=fps)
     return dict(sim, video=str(path), frames=int(len(times)))

@@ -9,7 +9,7 @@ import numpy as np
 
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.files import write_text
-from qlmujoco.fleet import allocation, executor, table, tasks, train
+from qlmujoco.fleet import allocation, executor, lifts, table, tasks, train
 
 from .library_multiagent_jobs import train_config
 
@@ -31,15 +31,24 @@ def mujoco_outputs(args, files: RunFiles) -> None:
     library, seed = args.library_map, args.seeds[0]
     q = _ours_table(args, seed)
 
+    logs = {}  # id of a run with lifts as resources -> its lift log (the video's caption)
+
+    def policy(task):
+        if getattr(args, "lift_times", None) is None:
+            return executor.run_policy(library, q, task, handover=args.handover)
+        out = lifts.run_policy_lifts(library, q, task, args.lift_times, handover=args.handover)
+        logs[id(out.run)] = out.lift_log
+        return out.run
+
     def runs_of(n, k=None):
-        return [executor.run_policy(library, q, allocation.allocate(library, t, args.allocation), handover=args.handover)
+        return [policy(allocation.allocate(library, t, args.allocation))
                 for t in tasks.evaluation_tasks(library, n, k or args.runs, args.books, seed, eval_seed=args.eval_seed,
                                                 bay_order=args.bay_order)]
 
     if args.video is not None:
         runs = runs_of(3, 5)
         run = next((r for r in runs if r.success), runs[0])
-        info = sim.render_fleet_video(library, run, args.video)
+        info = sim.render_fleet_video(library, run, args.video, lift_log=logs.get(id(run)))
         print(f"video: {args.video} ({info.get('frames', '?')} frames, {info.get('time_s', float('nan')):.1f} s simulated,"
               f" {info.get('robot_contacts', '?')} robot-robot contacts)")
     if args.simulate:
