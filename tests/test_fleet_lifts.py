@@ -48,6 +48,11 @@ def test_the_ride_takes_call_two_doors_and_travel_by_hand():
     run = lifts.run_policy_lifts(LIB, _table(ALWAYS_RIDE), _task([E0]), max_steps=6)
     assert run.run.positions[:, 0].tolist() == [E0, E0, -1, -1, -1, E1, E1]
     assert run.in_car[:, 0].tolist() == [False, False, True, True, True, False, False]
+    # riding up and down for ever: back on floor 0's landing, the car idle there, at step 10 (5 + 5
+    # steps), the first repeat of the joint state with the cars in it; none before (a car's
+    # countdown is part of the state)
+    loop = lifts.run_policy_lifts(LIB, _table(ALWAYS_RIDE), _task([E0]), max_steps=12)
+    assert (loop.run.first_livelock, loop.run.livelocks) == (10, 1)
 
 
 def test_two_robots_calling_at_once_one_waits_no_overlap_in_the_car():
@@ -170,6 +175,7 @@ def test_zero_time_lifts_are_the_compiled_teleport_on_seeded_streams():
     assert rides > 20  # the streams do use the lifts
     slow = lifts.run_policy_lifts(LIB, q, evaluation_tasks(LIB, 1, 1, 10, 0)[0])
     assert slow.run.total_steps > executor.run_policy(LIB, q, evaluation_tasks(LIB, 1, 1, 10, 0)[0]).total_steps
+    assert slow.run.success and slow.run.livelocks == 0  # one robot on shortest paths never cycles
 
 
 @pytest.mark.parametrize("kwargs, word", [

@@ -171,9 +171,13 @@ class Car:
         self.last_event = now
 
     def state(self, now: float) -> tuple:
-        """The car's part of the joint state (livelock detector), its times relative to ``now``."""
-        return (self.floor, self.dispatched, tuple(self.riders), tuple(self.queues[0]), tuple(self.queues[1]),
-                round(max(0.0, self.open_at - now), 9))
+        """The car's part of the joint state (livelock detector) after `advance` at ``now``: its
+        riders with their exit floors, its queues, and its times relative to ``now``, those past
+        as 0 (after `advance` nothing that is due waits on a time in the past but the robots' turns)."""
+        if not self.dispatched:  # idle: its old times no longer matter
+            return (self.floor, False, tuple(self.queues[0]), tuple(self.queues[1]))
+        return (self.floor, True, tuple((r, self.dest[r]) for r in self.riders), tuple(self.queues[0]), tuple(self.queues[1]),
+                round(max(0.0, self.open_at - now), 9), round(max(0.0, self.open_at + self.times.door_s - now), 9))
 
     def seconds_left(self, now: float) -> float:
         """Seconds until the next rider may leave (0 when it may now, or the car is empty)."""
@@ -324,7 +328,7 @@ class _Fleet:
         rows, in_car, log, stages, goals = [self._row()], [], [], [], []
         steps = np.zeros(n, dtype=np.int64)
         self._record(0.0, in_car, log, stages, goals)
-        seen, detections, first, failure, t = {}, 0, -1, "", 0
+        seen, detections, first, failure, t = {(rows[0], tuple(c.state(0.0) for c in self.cars)): 0}, 0, -1, "", 0
         while t < max_steps and self.active.any():
             now = t * st
             occ = [-1] * len(self.nn)
@@ -360,6 +364,8 @@ class _Fleet:
                 self.pos[i] = target
                 had_event |= self._event(i)
             t += 1
+            for car in self.cars:  # what falls due at the next step's time, before anyone's turn, as in it
+                car.advance(t * st)
             rows.append(self._row())
             self._record(t * st, in_car, log, stages, goals)
             if culprit >= 0:
