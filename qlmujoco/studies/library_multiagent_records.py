@@ -129,7 +129,9 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     episode and second of the table's training: curriculum, stage 4, arrival-check repairs; 0 for
     the planners and the bound), ``eval_seed`` (None: the training seed's streams) and
     ``bay_order`` and ``allocation`` (queue or auction, `qlmujoco.fleet.allocation`), ``curriculum``
-    (ours: ``table`` or ``generated``, `qlmujoco.fleet.curriculum`; None for the other methods)."""
+    (ours: ``table`` or ``generated``, `qlmujoco.fleet.curriculum`; None for the other methods),
+    ``lifts`` (teleport or resource, `qlmujoco.fleet.lifts`; with resource ``lift_call_s``,
+    ``lift_door_s``, ``lift_travel_s``, ``lift_capacity`` and ``lift_step_s``)."""
     base = rec["method"] if rec["method"] != ESCAPED else "ql_cl_tl"
     tr = training.get(base)
     rec["label"] = method_label(rec["method"], (tr or {}).get("config"), (tr or {}).get("episodes"),
@@ -142,6 +144,10 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     rec["curriculum"] = ((tr or {}).get("curriculum") or {}).get("name", "table") if base == "ql_cl_tl" else None
     if rec["curriculum"] == "generated":
         rec["label"] = rec["label"].replace("ql_cl_tl", "ql_cl_tl (generated curriculum)", 1)
+    rec["lifts"] = getattr(args, "lifts", "teleport")
+    times = getattr(args, "lift_times", None)
+    if times is not None:  # --lifts resource: the lift's times (s), capacity and the grid step (s)
+        rec.update({f"lift_{k}": v for k, v in times.to_dict().items()})
 
 
 def add_common(rows: list[tuple[dict, dict]]) -> None:
