@@ -285,8 +285,16 @@ class FleetScene:
 
 def compile_fleet_scene(library: Library, n_robots: int, starts=None, **kw) -> FleetScene:
     """`build_fleet_spec` compiled, with its indices; keyword arguments are `build_fleet_spec`'s."""
-    cell_size = kw.get("cell_size", DEFAULT_CELL_SIZE)
     model = build_fleet_spec(library, n_robots, starts, **kw).compile()
+    return fleet_scene_of(
+        model, n_robots, kw.get("cell_size", DEFAULT_CELL_SIZE),
+        bay_geom=[model.geom(f"bay_{i}").id for i in range(len(library.bay_nodes))],
+        delivery_geom=[model.geom(f"delivery_{i}").id for i in range(len(library.delivery_nodes))])
+
+
+def fleet_scene_of(model: mujoco.MjModel, n_robots: int, cell_size: float, bay_geom=(), delivery_geom=()) -> FleetScene:
+    """The `FleetScene` of a compiled model whose robots were attached as ``robot<i>_`` (any map:
+    the warehouse window's scene uses it too); ``bay_geom``, ``delivery_geom``: marker geom ids."""
     bodies = [model.body(f"robot{i}_chassis").id for i in range(n_robots)]
     joints = [model.body_jntadr[b] for b in bodies]
     robot_of_body = np.full(model.nbody, -1, dtype=np.int64)
@@ -307,9 +315,8 @@ def compile_fleet_scene(library: Library, n_robots: int, starts=None, **kw) -> F
         chassis_geom=np.array([model.geom(f"robot{i}_chassis_collision").id for i in range(n_robots)], dtype=np.int64),
         robot_of_geom=robot_of_body[model.geom_bodyid],
         is_obstacle=np.array([n.startswith(("shelf_", "wall_")) for n in names], dtype=bool),
-        bay_geom=np.array([model.geom(f"bay_{i}").id for i in range(len(library.bay_nodes))], dtype=np.int64),
-        delivery_geom=np.array([model.geom(f"delivery_{i}").id for i in range(len(library.delivery_nodes))],
-                               dtype=np.int64),
+        bay_geom=np.array(bay_geom, dtype=np.int64),
+        delivery_geom=np.array(delivery_geom, dtype=np.int64),
     )
 
 

@@ -65,6 +65,9 @@ class LifelongResult:
     visits: np.ndarray
     ended_early: bool = False
     finished_at: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    positions: np.ndarray | None = None
+    headings: np.ndarray | None = None
+    tasks_done: np.ndarray | None = None
 
     @property
     def throughput(self) -> float:
@@ -102,6 +105,7 @@ class TaskState:
         self.current = [None] * n  # nearest: [task id, errand index] of each robot
         self._dist: dict[int, np.ndarray] = {}
         self._tail: dict[int, int] = {}
+        self.tasks_by_robot = np.zeros(n, dtype=np.int64)  # tasks each robot has finished
 
     def _dist_to(self, goal: int) -> np.ndarray:
         table = self._dist.get(goal)
@@ -182,6 +186,7 @@ class TaskState:
                 f[1] += 1
                 if f[1] == len(t):
                     tasks += 1
+                    self.tasks_by_robot[k] += 1
                     if self.p.assignment == "nearest":
                         self.current[k] = None
                     else:
@@ -199,7 +204,7 @@ def _state_key(pos: np.ndarray, head) -> int:
 
 def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: int = DEFAULT_STEPS, seed: int = 0,
                  time_limit_s: float = DEFAULT_TIME_LIMIT_S, action_model: str | None = None,
-                 bound: bool = True, clock=time.perf_counter) -> LifelongResult:
+                 bound: bool = True, clock=time.perf_counter, record: bool = False) -> LifelongResult:
     """One lifelong run of ``planner`` (the MAPF helpers' convention: ``reset``, ``step``, ``name``).
 
     Args:
@@ -211,6 +216,10 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         action_model: "grid4" or "rotation" (default the problem's).
         bound: compute the upper bound (`qlmujoco.warehouse.bound`).
         clock: the time source of the limit (seconds).
+        record: also keep the trajectory: ``positions`` int32 (steps_run + 1, n) (each robot's node
+            at each time, the start first), ``headings`` int8 of the same shape (rotation model;
+            None for grid4) and ``tasks_done`` int64 (steps_run + 1, n) (tasks each robot has
+            finished by each time); without it they are None. The record is the same either way.
     """
     n = problem.team_size if robots is None else robots
     model = action_model or problem.action_model
@@ -223,6 +232,7 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
     visits = np.zeros(graph.n_nodes, dtype=np.int64)
     timeouts = waits = livelocks = errands = done = 0
     seen = {_state_key(pos, head)}
+    trace = ([pos.copy()], [None if head is None else head.copy()], [tasks.tasks_by_robot.copy()]) if record else None
     valid, in_livelock, steps_run, ended_early = True, False, 0, False
     for t in range(steps):
         tasks.refill(pos)
@@ -256,6 +266,9 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         done += k
         finished_at += [t] * k
         steps_run = t + 1
+        if trace:
+            for kept, now in zip(trace, (pos, head, tasks.tasks_by_robot)):
+                kept.append(None if now is None else now.copy())
         if k:
             seen.clear()
             in_livelock = False
@@ -271,4 +284,13 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
                           seed=seed, steps=steps, steps_run=steps_run, tasks_finished=done, errands_finished=errands,
                           upper_bound=ub, bound_rule=rule, plan_ms=np.array(plan_ms), timeouts=timeouts, waits=waits,
                           livelocks=livelocks, valid=valid, violations=violations, visits=visits,
-                          ended_early=ended_early, finished_at=np.array(finished_at, dtype=np.int32))
+                          ended_early=ended_early, finished_at=np.array(finished_at, dtype=np.int32),
+                          **(_trace_fields(trace) if trace else {}))
+
+
+def _trace_fields(trace) -> dict:
+    """`run_lifelong`'s ``record`` fields from the kept (positions, headings, tasks) per time."""
+    positions, headings, tasks = trace
+    return dict(positions=np.array(positions, dtype=np.int32),
+                headings=None if headings[0] is None else np.array(headings, dtype=np.int8),
+                tasks_done=np.array(tasks, dtype=np.int64))
