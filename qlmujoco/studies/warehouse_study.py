@@ -33,6 +33,7 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from . import commands
+from .warehouse_sim import add_sim_options, check_sim_options, format_sim_table, run_simulations
 from .common import OneLineParser, add_run_options, check_run_options, count, finite, load_average, pyplot, save_figure, \
     study_run
 from qlmujoco.intervals import t_interval, wilson_interval
@@ -72,9 +73,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help=f"under 2 minutes: robots {QUICK['robots']}, {QUICK['steps']} steps, {QUICK['seeds']} seeds, pibt")
     add_run_options(ap, "keep the runs in OUT/runs.jsonl, run the others")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / STUDY, help="output folder")
+    add_sim_options(ap)
     args = ap.parse_args(argv)
     check_run_options(ap, args)
     _check_inputs(ap, args)
+    check_sim_options(ap, args)
     return args
 
 
@@ -358,6 +361,9 @@ def run_study(args, files, t_start: float) -> dict:
             "timing": "planning time per step in a worker process; workers share the machine's cores (jobs, load)"}
     slim = [{k: v for k, v in r.items() if k != "visits"} for r in records]
     summary = {"meta": meta, "records": slim, "aggregates": aggregates, "saturation": saturation(aggregates)}
+    sim_error = ""
+    if args.simulate:  # the MuJoCo window (qlmujoco.studies.warehouse_sim)
+        summary["sim_records"], sim_error = run_simulations(args, files)
     biggest = max(records, key=lambda r: (r["method"] == args.methods[0], r["robots"], -r["seed"]))
     title = f"{problem.name} ({problem.assignment}, {args.model}), {args.steps} steps, seeds {args.seeds}"
     failed = []
@@ -375,10 +381,14 @@ def run_study(args, files, t_start: float) -> dict:
     files.add(write_json(out / "summary.json", summary))
     files.finish()
     print("\n" + format_table(aggregates))
+    if summary.get("sim_records"):
+        print("\nMuJoCo window:\n" + format_sim_table(summary["sim_records"]))
     print(f"\n{len(records)} runs; total time {meta['run_time_s']:.0f} s (load average {load_start} at the start, "
           f"{meta['load_average_end']} at the end). Results in {out}/")
     if failed:
         raise SystemExit(f"error: {' and '.join(failed)} failed (above); every other output is in {out}/")
+    if sim_error:
+        raise SystemExit(f"error: {sim_error} (above); every other output is in {out}/")
     return summary
 
 

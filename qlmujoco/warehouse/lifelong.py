@@ -43,7 +43,9 @@ MAX_VIOLATIONS_KEPT = 20
 
 @dataclass(frozen=True, eq=False)
 class LifelongResult:
-    """What one lifelong run measured (module docstring); plan times in ms, one per step."""
+    """What one lifelong run measured (module docstring); plan times in ms, one per step.
+    ``positions``, ``headings``, ``tasks_done``, ``goals``: the trajectory kept by
+    ``run_lifelong(..., record=True)``, else None."""
 
     problem: str
     action_model: str
@@ -68,6 +70,7 @@ class LifelongResult:
     positions: np.ndarray | None = None
     headings: np.ndarray | None = None
     tasks_done: np.ndarray | None = None
+    goals: np.ndarray | None = None
 
     @property
     def throughput(self) -> float:
@@ -219,7 +222,8 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         record: also keep the trajectory: ``positions`` int32 (steps_run + 1, n) (each robot's node
             at each time, the start first), ``headings`` int8 of the same shape (rotation model;
             None for grid4) and ``tasks_done`` int64 (steps_run + 1, n) (tasks each robot has
-            finished by each time); without it they are None. The record is the same either way.
+            finished by each time), ``goals`` int32 (steps_run, n) (each robot's goal in each step);
+            without it they are None. The record is the same either way.
     """
     n = problem.team_size if robots is None else robots
     model = action_model or problem.action_model
@@ -232,7 +236,7 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
     visits = np.zeros(graph.n_nodes, dtype=np.int64)
     timeouts = waits = livelocks = errands = done = 0
     seen = {_state_key(pos, head)}
-    trace = ([pos.copy()], [None if head is None else head.copy()], [tasks.tasks_by_robot.copy()]) if record else None
+    trace = ([pos.copy()], [None if head is None else head.copy()], [tasks.tasks_by_robot.copy()], []) if record else None
     valid, in_livelock, steps_run, ended_early = True, False, 0, False
     for t in range(steps):
         tasks.refill(pos)
@@ -267,7 +271,7 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         finished_at += [t] * k
         steps_run = t + 1
         if trace:
-            for kept, now in zip(trace, (pos, head, tasks.tasks_by_robot)):
+            for kept, now in zip(trace, (pos, head, tasks.tasks_by_robot, goals)):
                 kept.append(None if now is None else now.copy())
         if k:
             seen.clear()
@@ -289,8 +293,9 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
 
 
 def _trace_fields(trace) -> dict:
-    """`run_lifelong`'s ``record`` fields from the kept (positions, headings, tasks) per time."""
-    positions, headings, tasks = trace
+    """`run_lifelong`'s ``record`` fields from the kept (positions, headings, tasks, goals)."""
+    positions, headings, tasks, goals = trace
     return dict(positions=np.array(positions, dtype=np.int32),
                 headings=None if headings[0] is None else np.array(headings, dtype=np.int8),
-                tasks_done=np.array(tasks, dtype=np.int64))
+                tasks_done=np.array(tasks, dtype=np.int64),
+                goals=np.array(goals, dtype=np.int32).reshape(len(goals), len(positions[0])))

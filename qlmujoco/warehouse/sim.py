@@ -292,3 +292,73 @@ def _drive(adg: ADG, fleet: _Fleet, factors, schedule: str, step_s: float, width
     trajectory = {k: np.array(v) for k, v in samples.items()} if record_dt is not None else None
     return dict(failure=failure, ends=ends, wait_s=wait_s, min_gap=min_gap if n > 1 else math.nan,
                 trajectory=trajectory)
+
+
+# --- video ------------------------------------------------------------------------------------
+
+
+def tasks_after_moves(positions, tasks_done) -> list[np.ndarray]:
+    """Per robot, int (m_i + 1,): the tasks it has finished, by the plan, once it has done m of its
+    moves (the plan's count at the last time before its next move: a task finished while it
+    waits counts from its arrival)."""
+    positions, tasks_done = np.asarray(positions), np.asarray(tasks_done)
+    out = []
+    for i in range(positions.shape[1]):
+        moved = np.concatenate([[0], np.cumsum(positions[1:, i] != positions[:-1, i])])
+        last = np.searchsorted(moved, np.arange(moved[-1] + 1), side="right") - 1
+        out.append(tasks_done[last, i])
+    return out
+
+
+def goal_after_moves(positions, goals) -> list[np.ndarray]:
+    """Per robot, int (m_i + 1,): its goal once it has done m moves (the goal of the step of its
+    next move; after its last move, its goal in the plan's last step)."""
+    adg_moves = build_adg(np.asarray(positions)).moves
+    return [np.append(np.asarray(goals)[m[:, 2], i], np.asarray(goals)[-1, i]) for i, m in enumerate(adg_moves)]
+
+
+def window_caption(title: str, t: float, finished: int, total: int, robots: int) -> str:
+    """The single-robot videos' caption (`render._annotate`: title, time, count): simulated time,
+    tasks finished of the window's, robots."""
+    return f"{title}   t = {t:6.1f} s   tasks finished {finished}/{total}   {robots} robots"
+
+
+def render_window_video(free, positions, sim: dict, path: str | os.PathLike, *, tasks_done, goals, title: str,
+                        cell_size: float = DEFAULT_CELL_SIZE, fps: float = VIDEO_FPS, speedup: float = VIDEO_SPEEDUP,
+                        width: int = WIDTH, height: int = HEIGHT) -> int:
+    """Write a top-down MP4 of a `simulate_window` result kept with ``record_dt``, off-screen (EGL;
+    `render.open_renderer`, `render.write_video`): each robot in its colour, its current goal a disc
+    of that colour, a caption band above the map (`window_caption`). Returns the frame count."""
+    from ..render import caption_band_height, draw_overlay, frame_times, open_renderer, write_video
+
+    if width % 16 or height % 16:
+        raise ValueError(f"frame size {width} x {height}: width and height must be multiples of 16")
+    traj = sim.get("trajectory")
+    if traj is None:
+        raise ValueError("sim: pass a simulate_window(..., record_dt=...) result")
+    positions = np.asarray(positions)
+    n, w = positions.shape[1], np.asarray(free).shape[1]
+    band = caption_band_height(height)
+    scene, goal_geoms = compile_window_scene(free, positions[0], start_yaws(positions, w), cell_size=cell_size,
+                                             aspect=width / (height - band))
+    times = frame_times(float(traj["t"][-1]), fps, speedup)
+    rows = np.clip(np.searchsorted(traj["t"], times, side="right") - 1, 0, len(traj["t"]) - 1)
+    tasks, targets = tasks_after_moves(positions, tasks_done), goal_after_moves(positions, goals)
+    total = int(np.asarray(tasks_done)[-1].sum())
+
+    def frames():
+        model, data = scene.model, mujoco.MjData(scene.model)
+        with open_renderer(model, width, height - band) as renderer:
+            for t, row in zip(times, rows):
+                done = traj["done"][row]
+                data.qpos[:] = traj["qpos"][row]
+                for i in range(n):
+                    model.geom_pos[goal_geoms[i], :2] = node_xy(int(targets[i][done[i]]), w, cell_size)
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera="window_top")
+                finished = int(sum(tasks[i][done[i]] for i in range(n)))
+                frame = np.vstack([np.full((band, width, 3), 28, dtype=np.uint8), renderer.render()])
+                yield draw_overlay(frame, [], window_caption(title, float(t), finished, total, n))
+
+    write_video(frames(), path, fps=fps)
+    return int(len(times))
