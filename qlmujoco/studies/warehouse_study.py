@@ -2,6 +2,7 @@
 
     python -m experiments.warehouse_study [--problem FILE.json|NAME] [--robots N ...] [--methods M ...]
         [--steps T] [--seeds S] [--quick] [--jobs N] [--resume] [--backend ray]
+        [--simulate [--sim-robots N] [--sim-steps T] [--sim-schedule adg|clock] [--video FILE.mp4]]
 
 Dissertation section 4.3 discusses where adding robots stops adding work. This study measures it
 the way fleet operators do: a lifelong task stream (`qlmujoco.warehouse.lifelong`: tasks revealed
@@ -18,6 +19,8 @@ livelocks, valid and more; ``aggregates`` over seeds with 95 % t-intervals, the 
 Wilson interval; ``saturation`` per method; ``meta``), ``throughput.png`` (throughput against
 robots per method, the upper bound drawn), ``plan_time.png`` (planning time per step against
 robots, log axes), ``congestion.png`` (visits per cell of the largest run of the first method).
+With ``--simulate``, one more run per method is driven by Pioneers in MuJoCo through an action
+dependency graph (`qlmujoco.studies.warehouse_sim`): ``sim.json`` and ``sim_records`` in the summary.
 """
 
 from __future__ import annotations
