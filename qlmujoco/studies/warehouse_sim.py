@@ -20,6 +20,7 @@ OpenGL context for the video.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path as FilePath
 
@@ -110,10 +111,12 @@ def simulate_method(args, method: str, video: FilePath | None) -> dict:
                           record_dt=VIDEO_SPEEDUP / VIDEO_FPS if video else None)
     rec.update(sim_robots=args.sim_robots, sim_steps=args.sim_steps, sim_schedule=args.sim_schedule,
                robot_contacts=sim["robot_contacts"], shelf_contacts=sim["obstacle_contacts"],
-               delay_steps=sim["delay_steps"], sim_success=sim["success"], sim_failure=sim["failure"],
+               delay_steps=_none_if_nan(sim["delay_steps"]), sim_completed=sim["completed"],
+               sim_success=sim["success"], sim_failure=sim["failure"],
                **{k: sim[k] for k in ("cell_size_m", "step_s", "time_s", "moves", "type2_edges", "following_cycles",
-                                      "delay_steps_per_robot", "adg_wait_s", "min_robot_gap_m",
+                                      "adg_wait_s", "min_robot_gap_m",
                                       "robot_contact_pairs", "warnings", "battery_energy_j")},
+               delay_steps_per_robot=[_none_if_nan(d) for d in sim["delay_steps_per_robot"]],
                sim_wall_s=sim["wall_s"], plan_and_sim_wall_s=time.perf_counter() - t0)
     if video:
         t1 = time.perf_counter()
@@ -122,6 +125,10 @@ def simulate_method(args, method: str, video: FilePath | None) -> dict:
         rec.update(video=str(video), video_frames=frames, video_fps=VIDEO_FPS, video_speedup=VIDEO_SPEEDUP,
                    video_wall_s=time.perf_counter() - t1)
     return rec
+
+
+def _none_if_nan(x):
+    return None if x is None or math.isnan(x) else float(x)
 
 
 def run_simulations(args, files) -> tuple[list[dict], str]:
@@ -150,15 +157,16 @@ def run_simulations(args, files) -> tuple[list[dict], str]:
 
 def format_sim_table(records: list[dict]) -> str:
     def f(x, d=1):
-        return "-" if x is None else f"{x:.{d}f}"
+        return "-" if x is None or math.isnan(x) else f"{x:.{d}f}"
 
     lines = ["| method | robots | steps | schedule | tasks | moves | robot contacts | shelf contacts | min gap (m) | "
              "delay (steps) | mean robot delay | mean ADG wait (s) | simulated s | MuJoCo wall s |", "|" + " --- |" * 14]
     for r in records:
-        per = r.get("delay_steps_per_robot") or [np.nan]
+        per = [np.nan if d is None else d for d in r.get("delay_steps_per_robot") or [None]]
         lines.append(f"| {r['method']} | {r['sim_robots']} | {r['sim_steps']} | {r.get('sim_schedule', '-')} | "
                      f"{r['tasks_finished']} | {r.get('moves', '-')} | {r['robot_contacts']} | "
                      f"{r.get('shelf_contacts', '-')} | {f(r.get('min_robot_gap_m'), 3)} | {f(r['delay_steps'])} | "
                      f"{f(float(np.mean(per)))} | {f(float(np.mean(r.get('adg_wait_s') or [np.nan])))} | "
-                     f"{f(r.get('time_s'))} | {f(r.get('sim_wall_s'))} |")
+                     f"{f(r.get('time_s'))} | {f(r.get('sim_wall_s'))} |"
+                     + ("" if r.get("sim_completed", True) else f"\n|  | stopped: {r['sim_failure']} |" + " |" * 12))
     return "\n".join(lines)

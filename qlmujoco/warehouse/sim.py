@@ -169,8 +169,8 @@ def simulate_window(free, positions, *, schedule: str = "adg", cell_size: float 
     Returns:
         A dict: ``completed`` (every move done), ``success`` (completed, no contact, no warning),
         ``failure``, ``time_s`` (the last move's end), ``step_s``, ``plan_steps``, ``moves``,
-        ``type2_edges``, ``delay_steps`` (fleet), ``delay_steps_per_robot``, ``adg_wait_s`` (per
-        robot), ``robot_contacts``, ``robot_contact_pairs``, ``obstacle_contacts``,
+        ``type2_edges``, ``delay_steps`` (fleet), ``delay_steps_per_robot`` (both NaN when not
+        completed), ``adg_wait_s`` (per robot), ``robot_contacts``, ``robot_contact_pairs``, ``obstacle_contacts``,
         ``min_robot_gap_m`` (closest axle centres of two robots), ``warnings``,
         ``battery_energy_j`` (fleet), ``wall_s``; with ``record_dt``, ``trajectory``: ``t``,
         ``qpos``, ``done`` (moves each robot had finished) per sample.
@@ -195,17 +195,18 @@ def simulate_window(free, positions, *, schedule: str = "adg", cell_size: float 
     ends = run["ends"]
     plan_end = np.array([m[-1, 2] + 1 if m.shape[0] else 0 for m in adg.moves], dtype=float)
     last = np.array([e[-1] if e.size else 0.0 for e in ends])
-    per_robot = last / step_s - plan_end
+    completed = not run["failure"]
+    per_robot = last / step_s - plan_end if completed else np.full(n, np.nan)  # a run cut short has no delay
     warnings = fleet.warnings()
     contacts = int(sum(fleet.robot_pairs.values()))
     failure = run["failure"] or ("MuJoCo warning: " + ", ".join(warnings) if warnings else "") or (
         f"{contacts} robot-robot contact events" if contacts else "") or (
         f"{fleet.obstacle_contacts} robot-shelf contact events" if fleet.obstacle_contacts else "")
-    out = dict(completed=not run["failure"], success=not failure, failure=failure, schedule=schedule,
+    out = dict(completed=completed, success=not failure, failure=failure, schedule=schedule,
                n_robots=n, cell_size_m=float(cell_size), step_s=step_s, plan_steps=adg.plan_steps,
                moves=adg.n_moves, type2_edges=len(adg.edges), following_cycles=len(adg.group_members),
                time_s=float(last.max()) if n else 0.0, sim_time_s=float(fleet.data.time),
-               delay_steps=float(last.max() / step_s - adg.plan_steps) if n else 0.0,
+               delay_steps=float(last.max() / step_s - adg.plan_steps) if n and completed else math.nan,
                delay_steps_per_robot=per_robot.tolist(), adg_wait_s=run["wait_s"].tolist(),
                robot_contacts=contacts, robot_contact_pairs=[[a, b, c] for (a, b), c in sorted(fleet.robot_pairs.items())],
                obstacle_contacts=int(fleet.obstacle_contacts), min_robot_gap_m=run["min_gap"], warnings=warnings,
