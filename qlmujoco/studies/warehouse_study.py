@@ -68,6 +68,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help=f"planning time limit per step, s (default {DEFAULT_TIME_LIMIT_S:g}, the League's)")
     ap.add_argument("--action-model", choices=("problem", "grid4", "rotation"), default="problem",
                     help="moves: the problem's own (League: rotation; default), grid4 or rotation")
+    ap.add_argument("--ql-table", type=FilePath, default=None, metavar="FILE",
+                    help="ql_shared / ql_shared_escape: a saved table (results/ql_shared/*.npz) instead of the cached "
+                         "one of each seed; refused unless trained on this layout (digest)")
+    ap.add_argument("--ql-block", type=count("--ql-block"), default=None,
+                    help="ql_shared: block side b of the goal key, cells (default 4)")
+    ap.add_argument("--ql-memory-mb", type=finite("--ql-memory-mb", 0), default=None,
+                    help="ql_shared: memory budget of the table while training, MB (default 2048); a larger state is refused")
     ap.add_argument("--quick", action="store_true",
                     help=f"under 2 minutes: robots {QUICK['robots']}, {QUICK['steps']} steps, {QUICK['seeds']} seeds, pibt")
     add_run_options(ap, "keep the runs in OUT/runs.jsonl, run the others")
@@ -115,7 +122,57 @@ def _check_inputs(ap, args) -> None:
         if m in GRID4_ONLY and args.model != "grid4":
             ap.error(f"--methods {m}: plans grid4 moves only; add --action-model grid4 (the problem's model is "
                      f"{problem.action_model})")
+    _check_reachable(ap, problem, max(args.robots))
+    _check_learned(ap, args, problem)
     args.problem_obj = problem
+
+
+def _check_reachable(ap, problem, robots: int) -> None:
+    """Every start of the fleet and every errand of the task stream in one connected part of the map."""
+    from qlmujoco.mapf.graph import UNREACHABLE, distances_to
+
+    graph = problem.graph()
+    starts = problem.robots(robots)
+    dist = distances_to(graph, int(starts[0]))
+    for k, v in enumerate(starts.tolist()):
+        if dist[v] >= UNREACHABLE:
+            ap.error(f"--robots {robots}: {problem.source}: robot {k}'s start (node {v}) cannot reach robot 0's "
+                     f"(node {int(starts[0])}); the map is cut in parts")
+    for j, task in enumerate(problem.tasks):
+        for v in task:
+            if dist[v] >= UNREACHABLE:
+                ap.error(f"--problem {problem.name}: {problem.source}: task {j}'s errand at node {v} cannot be reached "
+                         f"from the robots' starts (a station or pick face cut off)")
+
+
+def _check_learned(ap, args, problem) -> None:
+    """The learned methods' inputs: the table's layout, the state size against the budget, the library."""
+    from qlmujoco.warehouse import ql_shared
+    from qlmujoco.warehouse.planners import LEARNED, LIBRARY_ONLY
+
+    learned = [m for m in args.methods if m in LEARNED and m not in LIBRARY_ONLY]
+    given = [o for o in ("ql_table", "ql_block", "ql_memory_mb") if getattr(args, o) is not None]
+    if given and not learned:
+        ap.error(f"--{given[0].replace('_', '-')}: only with --methods ql_shared or ql_shared_escape")
+    for m in args.methods:
+        if m in LIBRARY_ONLY and problem.name != "library":
+            ap.error(f"--methods {m}: eq. 3.1's table serves the library only (--problem library), not {problem.name}")
+    args.ql_block = ql_shared.BLOCK_SIZE if args.ql_block is None else args.ql_block
+    args.ql_memory_mb = ql_shared.DEFAULT_MEMORY_MB if args.ql_memory_mb is None else args.ql_memory_mb
+    if not learned:
+        return
+    graph = problem.graph()
+    if args.ql_table is not None:
+        try:
+            meta = ql_shared.check_table_for(args.ql_table, graph)
+        except ql_shared.TableError as exc:
+            ap.error(f"--ql-table {exc}")
+        args.ql_block = meta["config"]["block_size"]
+    need = ql_shared.memory_bytes(graph, args.ql_block) / 1e6
+    if need > args.ql_memory_mb:
+        ap.error(f"--ql-memory-mb {args.ql_memory_mb:g}: {problem.name} with --ql-block {args.ql_block} has "
+                 f"{ql_shared.count_states(graph, args.ql_block)} states, {need:.0f} MB while training (allowed: up to "
+                 f"the budget; raise it or the block size)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -132,11 +189,48 @@ def _code_hash() -> str:
 
 def run_tasks(args) -> list[dict]:
     """One task per (method, robots, seed), the largest fleets first (the pool then ends evenly)."""
+    from qlmujoco.warehouse.planners import LEARNED
+
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     tasks = [{"problem": args.problem, "method": m, "robots": n, "seed": s, "steps": args.steps,
               "time_limit_s": args.time_limit, "action_model": args.model}
              for m in args.methods for n in args.robots for s in seeds]
+    for t in tasks:
+        if t["method"] in LEARNED:
+            t.update(ql_block=args.ql_block, ql_table=None if args.ql_table is None else str(args.ql_table))
     return sorted(tasks, key=lambda t: -t["robots"])
+
+
+def planner_options(task: dict, problem) -> dict:
+    """Constructor options of a learned method's planner (`qlmujoco.warehouse.planners.LEARNED`)."""
+    from qlmujoco.warehouse.planners import LEARNED, LIBRARY_ONLY
+    from qlmujoco.warehouse.ql_shared import QLConfig
+
+    if task["method"] not in LEARNED or task["method"] in LIBRARY_ONLY:
+        return {}
+    return {"table": task.get("ql_table"), "config": QLConfig(block_size=task["ql_block"]), "follow": problem.follow}
+
+
+def train_tables(args, say) -> None:
+    """The training cache: every learned method's table of each seed, trained once here, before the
+    runs (results/ql_shared/, results/ql_eq31/: keyed by the layout's digest and the seed), so that
+    workers only load them."""
+    from qlmujoco.warehouse.planners import LEARNED, make_planner
+
+    problem = args.problem_obj
+    graph = problem.graph()
+    for m in dict.fromkeys(m for m in args.methods if m in LEARNED):
+        if m == "ql_shared_escape" and "ql_shared" in args.methods:
+            continue  # the same table
+        for s in range(args.first_seed, args.first_seed + args.seeds):
+            planner = make_planner(m, **planner_options({"method": m, "ql_block": args.ql_block, "ql_table": None if
+                                                          args.ql_table is None else str(args.ql_table)}, problem))
+            t0 = time.perf_counter()
+            planner.reset(graph, args.model, 1, s)
+            rec = planner.training_record()
+            say(f"{m} table, seed {s}: {rec['n_states']} states, {rec['table_bytes'] / 1e6:.1f} MB, trained in "
+                f"{rec['training_seconds']:.1f} s ({rec['training_episodes']} episodes); ready in "
+                f"{time.perf_counter() - t0:.1f} s")
 
 
 def task_key(task: dict, code: str) -> str:
@@ -146,15 +240,15 @@ def task_key(task: dict, code: str) -> str:
 _WARM: set = set()
 
 
-def _warm_up(problem, method: str, model: str) -> None:
+def _warm_up(problem, method: str, model: str, options: dict, seed: int) -> None:
     """Compile or load the kernels a run uses, once per process and method, so timings leave it out."""
     from qlmujoco.warehouse.lifelong import run_lifelong
     from qlmujoco.warehouse.planners import make_planner
 
     if (problem.name, method, model) in _WARM:
         return
-    run_lifelong(problem, make_planner(method), robots=min(2, problem.starts.shape[0]), steps=3,
-                 time_limit_s=1e9, action_model=model)
+    run_lifelong(problem, make_planner(method, **options), robots=min(2, problem.starts.shape[0]), steps=3,
+                 seed=seed, time_limit_s=1e9, action_model=model)
     _WARM.add((problem.name, method, model))
 
 
@@ -165,11 +259,15 @@ def measure_run(task: dict) -> dict:
     from qlmujoco.warehouse.problems import load_problem
 
     problem = load_problem(task["problem"])
-    _warm_up(problem, task["method"], task["action_model"])
+    options = planner_options(task, problem)
+    _warm_up(problem, task["method"], task["action_model"], options, task["seed"])
     t0 = time.perf_counter()
-    result = run_lifelong(problem, make_planner(task["method"]), robots=task["robots"], steps=task["steps"],
+    planner = make_planner(task["method"], **options)
+    result = run_lifelong(problem, planner, robots=task["robots"], steps=task["steps"],
                           seed=task["seed"], time_limit_s=task["time_limit_s"], action_model=task["action_model"])
     rec = result.record()
+    if hasattr(planner, "training_record"):
+        rec.update(planner.training_record())
     rec.update(problem=problem.name, wall_s=time.perf_counter() - t0, bound_rule=result.bound_rule,
                timeouts=result.timeouts, ended_early=result.ended_early, visits=result.visits.tolist(),
                height=problem.height, width=problem.width)
@@ -218,7 +316,31 @@ def aggregate(records: list[dict]) -> list[dict]:
                     "plan_ms_p99": mean_interval([r["plan_ms_p99"] for r in rs]),
                     "waits_per_task": mean_interval([r["waits_per_task"] for r in valid]),
                     "timeouts": sum(r["timeouts"] for r in rs), "livelocks": sum(r["livelocks"] for r in rs)})
+        if "training_seconds" in rs[0]:
+            out[-1].update(stalls=mean_interval([r.get("stalls") for r in rs]),
+                           training_seconds=mean_interval([r["training_seconds"] for r in rs]),
+                           table_bytes=rs[0]["table_bytes"], n_states=rs[0]["n_states"], n_free=rs[0].get("n_free"))
     return out
+
+
+def format_learned(aggregates: list[dict], baseline: str = "pibt") -> str:
+    """The learned methods against ``baseline`` at each fleet size: throughput ratio, stalls, training."""
+    def f(x, d=2):
+        return "-" if x is None else f"{x:.{d}f}"
+
+    base = {(a["problem"], a["robots"]): a["throughput_all_runs"]["mean"] for a in aggregates if a["method"] == baseline}
+    lines = [f"| method | robots | throughput (95 % CI) | / {baseline} | / bound | stalls per run | livelocks | "
+             "training s | states | table MB | free cells |", "|" + " --- |" * 11]
+    for a in aggregates:
+        if "training_seconds" not in a:
+            continue
+        t, b = a["throughput_all_runs"], a["upper_bound_throughput"]["mean"]
+        p = base.get((a["problem"], a["robots"]))
+        lines.append(f"| {a['method']} | {a['robots']} | {f(t['mean'], 3)} ({f(t['low'], 3)}-{f(t['high'], 3)}) | "
+                     f"{f(t['mean'] / p if p else None)} | {f(t['mean'] / b if b else None)} | "
+                     f"{f(a['stalls']['mean'], 0)} | {a['livelocks']} | {f(a['training_seconds']['mean'], 1)} | "
+                     f"{a['n_states']} | {a['table_bytes'] / 1e6:.2f} | {a['n_free']} |")
+    return "\n".join(lines)
 
 
 def saturation(aggregates: list[dict]) -> list[dict]:
@@ -341,6 +463,7 @@ def run_study(args, files, t_start: float) -> dict:
     problem = args.problem_obj
     say(f"{len(tasks)} runs on {problem.describe()}, {args.model} moves, {args.steps} steps, on {args.backend} with "
         f"{args.jobs or os.cpu_count()} workers")
+    train_tables(args, say)
     records = compute(keys, tasks, measure_run, out / "runs.jsonl", resume=args.resume, required=RECORD_FIELDS,
                       backend=args.backend, jobs=args.jobs, address=args.address,
                       progress=TqdmProgress("warehouse study", "runs"), what="runs")
@@ -375,6 +498,8 @@ def run_study(args, files, t_start: float) -> dict:
     files.add(write_json(out / "summary.json", summary))
     files.finish()
     print("\n" + format_table(aggregates))
+    if any("training_seconds" in a for a in aggregates):
+        print("\n" + format_learned(aggregates))
     print(f"\n{len(records)} runs; total time {meta['run_time_s']:.0f} s (load average {load_start} at the start, "
           f"{meta['load_average_end']} at the end). Results in {out}/")
     if failed:

@@ -34,8 +34,15 @@ METHODS = {
     "windowed": ("qlmujoco.mapf.windowed", "WindowedPlanner"),
     "prioritized": ("qlmujoco.warehouse.planners", "PrioritizedPlanner"),
     "cbs": ("qlmujoco.warehouse.planners", "CBSPlanner"),
+    "ql_shared": ("qlmujoco.warehouse.ql_shared", "QLSharedPlanner"),
+    "ql_shared_escape": ("qlmujoco.warehouse.ql_shared", "QLSharedEscapePlanner"),
+    "ql_eq31": ("qlmujoco.warehouse.ql_eq31", "Eq31Planner"),
 }
-GRID4_ONLY = ("prioritized", "cbs")
+GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_eq31")
+LEARNED = ("ql_shared", "ql_shared_escape", "ql_eq31")
+"""The shared-table methods (`qlmujoco.warehouse.ql_shared`, `qlmujoco.warehouse.ql_eq31`): trained
+once per layout and seed, their records carry the training's fields."""
+LIBRARY_ONLY = ("ql_eq31",)
 
 
 def available_methods() -> list[str]:
@@ -50,10 +57,11 @@ def available_methods() -> list[str]:
     return out
 
 
-def make_planner(method: str):
-    """A fresh planner object of ``method`` (a key of `METHODS`)."""
+def make_planner(method: str, **options):
+    """A fresh planner object of ``method`` (a key of `METHODS`); ``options`` go to a learned
+    method's constructor (`LEARNED`: ``table``, ``follow``, ...)."""
     module, cls = METHODS[method]
-    return getattr(importlib.import_module(module), cls)()
+    return getattr(importlib.import_module(module), cls)(**options)
 
 
 def _solvers():
