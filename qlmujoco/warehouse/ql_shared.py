@@ -16,17 +16,17 @@ Count (``n_states``): sum over the free nodes n of ``|R(block(n))| + n_blocks`` 
 are the free cells of the node's region; one far slot per block, those of the region's own blocks
 kept unused so that a key is an index without a search), times 16 neighbour patterns.
 
-Storage (``table_bytes``): only the neighbour-free part is stored, float32 (n_free_states, 5).
+Storage (``table_bytes``): only the neighbour-free part is stored, float32 (n_stored, 5).
 After chapter 3's T8 transfer (`qlmujoco.fleet.train.transfer_to_neighbours`: 80 % of the values,
 -100 onto robots) the greedy action of a state with neighbour bits equals the greedy action of its
-bits-0 state with the moves onto robots removed, as long as some allowed action keeps a value above
--100 / 0.8 = -125 (waiting is always allowed, and every value here lies above
--(1 + 0.5 + 6) / (1 - 0.9) - 150 > -250 ... so the claim is checked, not assumed: `masked_claim_holds`).
-We exploit that: the planner masks the moves onto robots instead of storing 15 more copies. There is
-no fleet-learning stage (chapter 3's stage 4 would need the neighbour part stored): with the mask
-and decisions in index order a move onto a robot cannot be chosen at all, so what stage 4 taught
-(do not collide) holds by construction, and what it could not teach (to leave a standing jam) is the
-livelock-breaking rule's job (`QLSharedPlanner`, ``escape``).
+bits-0 state with the moves onto robots removed, provided waiting (never onto a robot) keeps
+0.8 x its value above -100; `masked_claim_holds` checks that on every trained table (recorded as
+``masked_claim``). We exploit it: the planner masks the moves onto robots instead of storing 15 more
+copies, so the stored table is 1/16 of the state count. There is no fleet-learning stage (chapter
+3's stage 4 would need the neighbour part stored): with the mask and decisions in index order a
+move onto a robot cannot be chosen at all, so what stage 4 taught (do not collide) holds by
+construction; what it could not teach (to leave a standing jam) is the livelock-breaking rule's job
+(`fleet_step`, ``escape``).
 
 Two learned parts, both Markov and both trained by tabular Q-learning (Watkins), with chapter 3's
 reward (eq. 3.5: -1 a step, -6 a wait, the distance penalty -D / (2 N) with D the breadth-first
@@ -80,9 +80,15 @@ ALPHA = 0.2
 GAMMA = 0.9
 R_STEP, R_WAIT, R_ARRIVE, R_LEAVE = -1.0, -6.0, 100.0, -150.0
 """Eq. 3.5's step, wait and delivery rewards; leaving an exact part's region costs the collision penalty."""
+Q_INIT = 0.0
+"""Initial value of every entry: optimistic for these mostly negative values, so the greedy choice
+tries every move of a state before it settles (a start of -20, below any greedy path's value, was
+tried: 2.2 times the moves beyond the shortest path on warehouse_small)."""
 DEFAULT_MEMORY_MB = 2048.0
 """Memory budget of the stored table and the encoding's index arrays (MB); a larger state is refused."""
 TABLE_DIR = FilePath("results") / "ql_shared"
+COMPOSED_SAMPLE = 256
+"""Goals (a seeded sample of the free cells) of the composed arrival check recorded with a table."""
 FORMAT = "ql_shared/1"
 
 
@@ -243,7 +249,10 @@ def _greedy(q, s, nbr, node):
 
 @numba.njit(cache=True)
 def part_episodes(q, nbr, states, target, dist, n_cells, starts, eps_max, eps_min, max_steps, alpha, gamma, rng):
-    """Q-learning episodes of one part (module docstring), one per entry of ``starts``.
+    """Q-learning episodes of one part (module docstring), one per entry of ``starts``, each with an
+    exploring start (its first action uniform among the available ones, Sutton and Barto 5.3: near
+    the target the values are positive and a zero start is pessimistic, so the greedy choice alone
+    would rarely try a better move).
 
     ``states[v]``: the stored state of node v for this part, -1 outside its domain; ``target``:
     arriving there ends the episode with `R_ARRIVE`; any other node outside the domain ends it with
@@ -253,9 +262,9 @@ def part_episodes(q, nbr, states, target, dist, n_cells, starts, eps_max, eps_mi
     for e in range(m):
         eps = eps_max + (eps_min - eps_max) / m * e
         v = starts[e]
-        for _ in range(max_steps):
+        for step in range(max_steps):
             s = states[v]
-            if _next_random(rng) < eps:
+            if step == 0 or _next_random(rng) < eps:
                 k = 1
                 for a in range(4):
                     if nbr[v, a] >= 0:
@@ -292,26 +301,27 @@ def part_episodes(q, nbr, states, target, dist, n_cells, starts, eps_max, eps_mi
 
 @numba.njit(cache=True)
 def part_failures(q, nbr, states, target, dist):
-    """Start nodes of one part's domain that can reach its target (``dist`` > 0) from which the
-    greedy rollout does not (leaves the domain elsewhere, or repeats a node): exact."""
+    """Per start node of one part's domain that can reach its target (``dist`` > 0): 1 when the
+    greedy rollout never arrives (it waits, leaves the domain elsewhere, or runs past the domain's
+    size, so it repeats a node: exact), 2 when it arrives by more moves than ``dist``, else 0."""
     n = nbr.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
+    out = np.zeros(n, dtype=np.int8)
     for v0 in range(n):
         if states[v0] < 0 or dist[v0] <= 0:
             continue
         v = v0
-        ok = False
-        for _ in range(n + 1):
+        moves = -1
+        for k in range(n + 1):
             a = _greedy(q, states[v], nbr, v)
             if a == WAIT:
                 break
             v = nbr[v, a]
             if target[v]:
-                ok = True
+                moves = k + 1
                 break
             if states[v] < 0:
                 break
-        out[v0] = not ok
+        out[v0] = 1 if moves < 0 else (2 if moves > dist[v0] else 0)
     return out
 
 
@@ -425,6 +435,7 @@ class QLConfig:
     repair_rounds: int = 10
     alpha: float = ALPHA
     gamma: float = GAMMA
+    q_init: float = Q_INIT
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -479,7 +490,7 @@ def train_table(graph, seed: int = 0, config: QLConfig = QLConfig()) -> TrainedT
     t0 = time.perf_counter()
     enc = build_encoding(graph, config.block_size)
     nbr = np.asarray(graph.neighbors, dtype=np.int64)
-    q = np.zeros((enc.n_stored, N_ACTIONS), dtype=np.float64)
+    q = np.full((enc.n_stored, N_ACTIONS), config.q_init, dtype=np.float32)
     rng = np.array([np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(1)], dtype=np.uint64)
     n_cells = float(enc.node_block.shape[0])
     episodes = updates = 0
@@ -495,18 +506,19 @@ def train_table(graph, seed: int = 0, config: QLConfig = QLConfig()) -> TrainedT
             episodes += starts.size
     train_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    rounds, first_fail, repair_eps = [], None, 0
+    rounds, first, repair_eps = [], None, 0
     for rnd in range(config.repair_rounds + 1):
-        failing = []
+        failing, counts = [], np.zeros(3, dtype=np.int64)
         for kind, key, st, target, dist in parts:
-            f = np.flatnonzero(part_failures(q, nbr, st, target, dist))
+            res = part_failures(q, nbr, st, target, dist)
+            counts += np.bincount(res, minlength=3)
+            f = np.flatnonzero(res)
             if f.size:
                 failing.append((st, target, dist, f))
-        count = sum(x[3].size for x in failing)
-        rounds.append(count)
-        if first_fail is None:
-            first_fail = count
-        if count == 0 or rnd == config.repair_rounds:
+        rounds.append([int(counts[1]), int(counts[2])])
+        if first is None:
+            first = rounds[-1]
+        if not failing or rnd == config.repair_rounds:
             break
         for st, target, dist, f in failing:
             starts = np.repeat(f, config.repair_episodes).astype(np.int64)
@@ -514,18 +526,21 @@ def train_table(graph, seed: int = 0, config: QLConfig = QLConfig()) -> TrainedT
             updates += part_episodes(q, nbr, st, target, dist, n_cells, starts, 0.3, EPS_MIN,
                                      int(2 * dist[f].max() + 10), config.alpha, config.gamma, rng)
             repair_eps += starts.size
-    q32 = q.astype(np.float32)
-    part_fail_final = sum(int(part_failures(q32, nbr, st, target, dist).sum()) for _, _, st, target, dist in parts)
+    q32 = q
+    final = rounds[-1]
+    free = np.flatnonzero(graph.free)
+    sample = free[np.argsort(_uniforms(rng, free.size), kind="stable")[:COMPOSED_SAMPLE]]
+    composed = composed_check(TrainedTable(q=q32, encoding=enc), graph, np.sort(sample))
     check_s = time.perf_counter() - t1
     meta = {"format": FORMAT, "digest": layout_digest(graph), "seed": int(seed), "config": config.to_dict(),
             "n_stored_states": enc.n_stored, "n_states": enc.n_states, "table_bytes": enc.table_bytes,
             "n_free": int(np.sum(enc.node_block >= 0)), "n_blocks": enc.n_blocks,
             "training_episodes": int(episodes + repair_eps), "curriculum_episodes": int(episodes),
             "repair_episodes": int(repair_eps), "updates": int(updates),
-            "not_arriving_parts_first": int(first_fail), "not_arriving_parts_rounds": rounds,
-            "not_arriving_parts_final": part_fail_final,
+            "not_arriving_parts_first": first[0], "longer_parts_first": first[1],
+            "check_rounds": rounds, "not_arriving_parts_final": final[0], "longer_parts_final": final[1],
             "curriculum_seconds": train_s, "check_seconds": check_s, "training_seconds": train_s + check_s,
-            "masked_claim": masked_claim_holds(q32)}
+            "masked_claim": masked_claim_holds(q32), "composed_check": composed}
     return TrainedTable(q=q32, encoding=enc, meta=meta)
 
 
@@ -535,6 +550,19 @@ def _uniforms(rng, k):
     for i in range(k):
         out[i] = _next_random(rng)
     return out
+
+
+_WARM = []
+
+
+def warm_kernels() -> None:
+    """Load (or compile) the training kernels once per process on a 3 x 3 grid, so that a recorded
+    training time leaves compiling out."""
+    if not _WARM:
+        from qlmujoco.mapf.graph import grid_graph
+
+        train_table(grid_graph(np.ones((3, 3), dtype=bool)), 0, QLConfig(block_size=1, repair_rounds=1))
+        _WARM.append(True)
 
 
 def masked_claim_holds(q: np.ndarray, factor: float = 0.8, blocked: float = -100.0) -> bool:
@@ -622,6 +650,7 @@ def cached_table(graph, seed: int, config: QLConfig = QLConfig(), folder: FilePa
     path = table_path(graph, seed, config, folder)
     if path.exists():
         return load_table(path, graph)
+    warm_kernels()
     table = train_table(graph, seed, config)
     save_table(table, path)
     return table
@@ -681,7 +710,7 @@ class QLSharedPlanner:
         m = self.table.meta
         out = {k: m[k] for k in ("training_seconds", "training_episodes", "table_bytes", "n_states",
                                  "n_stored_states", "n_free", "not_arriving_parts_first", "not_arriving_parts_final",
-                                 "digest")}
+                                 "longer_parts_final", "digest")}
         out.update(stalls=self.stalls, escapes=self.escapes, escape=self.escape, patience=self.patience)
         return out
 
