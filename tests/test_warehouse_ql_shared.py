@@ -139,6 +139,18 @@ def test_head_on_jam_stands_greedy_and_the_rule_breaks_it(tmp_path, follow):
     assert r2.valid and rule.escapes >= 1
     if follow == "any":  # under "none" the seeded back-off of seed 0 pushes one robot to its corridor's end,
         assert r2.tasks_finished >= 2  # and the other must random-walk three cells back: not in 300 steps
+    handoff = Q.QLSharedPIBTPlanner(folder=tmp_path, follow=follow)
+    r3 = run_lifelong(p, handoff, steps=60, bound=False)
+    assert r3.valid and handoff.handoffs >= 1  # PIBT itself cannot swap two robots through one pocket
+
+
+def test_pibt_handoff_only_while_a_robot_is_stalled(tmp_path):
+    # an open 2 x 6 floor: the greedy table swaps the two robots without a stall, PIBT never called
+    p = _corridor_problem(["......", "......"], [0, 5], [(5,), (0,)])
+    handoff = Q.QLSharedPIBTPlanner(folder=tmp_path)
+    r = run_lifelong(p, handoff, steps=60, bound=False)
+    greedy = run_lifelong(p, Q.QLSharedPlanner(folder=tmp_path), steps=60, bound=False)
+    assert handoff.handoffs == 0 and r.tasks_finished == greedy.tasks_finished >= 100
 
 
 def test_fleet_steps_pass_the_validator_under_each_follow_rule(tmp_path):

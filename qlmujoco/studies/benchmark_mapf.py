@@ -11,7 +11,12 @@ Each step is checked for the two conflicts that never may happen (two robots on 
 trading cells) by a quick check of this benchmark's own; `qlmujoco.mapf`'s validator is the
 full one.
 
-Run: ``python -m experiments.benchmark_mapf [--robots 100 400 1000] [--lacam-robots 100 400]``.
+The learned fleet (`qlmujoco.warehouse.ql_shared`, grid4 only) runs on ``--ql-problem`` (the League's
+warehouse_small by default: its table is trained for that floor, from the cache in
+``results/ql_shared/`` or trained first, the training time printed apart) with ``--ql-robots``
+(default 400; issue 22's target: a greedy fleet step of 400 robots in at most 5 ms).
+
+Run: ``python -m experiments.benchmark_mapf [--robots 100 400 1000] [--lacam-robots 100 400] [--ql-robots 400]``.
 The kernels are loaded (or compiled) before any timing starts. The machine may be shared: the
 load average is printed beside the times.
 """
@@ -95,7 +100,12 @@ def main(argv=None) -> None:
     ap.add_argument("--time-limit", type=finite("--time-limit", 0), default=1.0,
                     help="planning time limit per step in seconds (default 1, the League's)")
     ap.add_argument("--seed", type=count("--seed", low=0), default=0, help="map and fleet seed (default 0)")
+    ap.add_argument("--ql-robots", type=count("--ql-robots", low=0), nargs="+", default=[400],
+                    help="ql_shared fleet sizes (default 400; 0 for none), grid4, on --ql-problem")
+    ap.add_argument("--ql-problem", default="warehouse_small",
+                    help="the floor of ql_shared's table (a warehouse_study problem name; default warehouse_small)")
     args = ap.parse_args(argv)
+    ql_graph = _ql_graph(ap, args)
     graph = warehouse_graph(args.size, args.seed)
     most = max(args.robots + args.lacam_robots)
     if 2 * most > graph.free.sum():
@@ -116,9 +126,47 @@ def main(argv=None) -> None:
             rows.append(row("lacam", model, n, lifelong_run(LaCAMPlanner(), graph, model, n, args.lacam_steps,
                                                              args.seed, args.time_limit), args.lacam_steps))
             print(markdown_table(HEADER, rows[-1:]).splitlines()[-1], flush=True)
+    if ql_graph is not None:
+        rows += ql_rows(ql_graph, args)
     print()
     print(markdown_table(HEADER, rows))
     print(f"\n{describe_load()}")
+
+
+def _ql_graph(ap, args):
+    """The graph of --ql-problem, checked before any work (None without --ql-robots)."""
+    from qlmujoco.warehouse.problem import ProblemError
+    from qlmujoco.warehouse.problems import load_problem
+
+    if not [k for k in args.ql_robots if k > 0]:
+        return None
+    try:
+        graph = load_problem(args.ql_problem).graph()
+    except ProblemError as exc:
+        ap.error(f"--ql-problem {exc}")
+    if 2 * max(args.ql_robots) > graph.free.sum():
+        ap.error(f"--ql-robots: {max(args.ql_robots)} robots need {2 * max(args.ql_robots)} free cells, "
+                 f"{args.ql_problem} has {int(graph.free.sum())}")
+    return graph
+
+
+def ql_rows(graph, args) -> list:
+    """ql_shared's greedy fleet step (and with the livelock-breaking rule) at each --ql-robots."""
+    from qlmujoco.warehouse.ql_shared import QLSharedEscapePlanner, QLSharedPlanner, cached_table
+
+    t0 = time.perf_counter()
+    table = cached_table(graph, args.seed)
+    print(f"ql_shared table of {args.ql_problem}: {table.meta['n_states']} states, "
+          f"{table.meta['table_bytes'] / 1e6:.1f} MB, trained in {table.meta['training_seconds']:.1f} s; "
+          f"ready in {time.perf_counter() - t0:.1f} s; {describe_load()}", flush=True)
+    lifelong_run(QLSharedPlanner(), graph, "grid4", 2, 2, args.seed, 1.0)  # load the step kernel
+    rows = []
+    for n in (k for k in args.ql_robots if k > 0):
+        for planner in (QLSharedPlanner(), QLSharedEscapePlanner()):
+            rows.append(row(planner.name, "grid4", n, lifelong_run(planner, graph, "grid4", n, args.steps, args.seed,
+                                                                    args.time_limit), args.steps))
+            print(markdown_table(HEADER, rows[-1:]).splitlines()[-1], flush=True)
+    return rows
 
 
 HEADER = ["planner", "model", "robots", "step ms median", "step ms p99", "first step ms", "goals / step",

@@ -69,7 +69,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--action-model", choices=("problem", "grid4", "rotation"), default="problem",
                     help="moves: the problem's own (League: rotation; default), grid4 or rotation")
     ap.add_argument("--ql-table", type=FilePath, default=None, metavar="FILE",
-                    help="ql_shared / ql_shared_escape: a saved table (results/ql_shared/*.npz) instead of the cached "
+                    help="ql_shared, ql_shared_escape, ql_shared_pibt: a saved table (results/ql_shared/*.npz) instead of the cached "
                          "one of each seed; refused unless trained on this layout (digest)")
     ap.add_argument("--ql-block", type=count("--ql-block"), default=None,
                     help="ql_shared: block side b of the goal key, cells (default 4)")
@@ -153,7 +153,7 @@ def _check_learned(ap, args, problem) -> None:
     learned = [m for m in args.methods if m in LEARNED and m not in LIBRARY_ONLY]
     given = [o for o in ("ql_table", "ql_block", "ql_memory_mb") if getattr(args, o) is not None]
     if given and not learned:
-        ap.error(f"--{given[0].replace('_', '-')}: only with --methods ql_shared or ql_shared_escape")
+        ap.error(f"--{given[0].replace('_', '-')}: only with --methods ql_shared, ql_shared_escape or ql_shared_pibt")
     for m in args.methods:
         if m in LIBRARY_ONLY and problem.name != "library":
             ap.error(f"--methods {m}: eq. 3.1's table serves the library only (--problem library), not {problem.name}")
@@ -220,7 +220,7 @@ def train_tables(args, say) -> None:
     problem = args.problem_obj
     graph = problem.graph()
     for m in dict.fromkeys(m for m in args.methods if m in LEARNED):
-        if m == "ql_shared_escape" and "ql_shared" in args.methods:
+        if m in ("ql_shared_escape", "ql_shared_pibt") and "ql_shared" in args.methods:
             continue  # the same table
         for s in range(args.first_seed, args.first_seed + args.seeds):
             planner = make_planner(m, **planner_options({"method": m, "ql_block": args.ql_block, "ql_table": None if
@@ -318,6 +318,7 @@ def aggregate(records: list[dict]) -> list[dict]:
                     "timeouts": sum(r["timeouts"] for r in rs), "livelocks": sum(r["livelocks"] for r in rs)})
         if "training_seconds" in rs[0]:
             out[-1].update(stalls=mean_interval([r.get("stalls") for r in rs]),
+                           handoff_share=mean_interval([r.get("handoff_steps", 0) / r["steps"] for r in rs]),
                            training_seconds=mean_interval([r["training_seconds"] for r in rs]),
                            table_bytes=rs[0]["table_bytes"], n_states=rs[0]["n_states"], n_free=rs[0].get("n_free"))
     return out
@@ -330,7 +331,7 @@ def format_learned(aggregates: list[dict], baseline: str = "pibt") -> str:
 
     base = {(a["problem"], a["robots"]): a["throughput_all_runs"]["mean"] for a in aggregates if a["method"] == baseline}
     lines = [f"| method | robots | throughput (95 % CI) | / {baseline} | / bound | stalls per run | livelocks | "
-             "training s | states | table MB | free cells |", "|" + " --- |" * 11]
+             "PIBT steps | training s | states | table MB | free cells |", "|" + " --- |" * 12]
     for a in aggregates:
         if "training_seconds" not in a:
             continue
@@ -338,7 +339,8 @@ def format_learned(aggregates: list[dict], baseline: str = "pibt") -> str:
         p = base.get((a["problem"], a["robots"]))
         lines.append(f"| {a['method']} | {a['robots']} | {f(t['mean'], 3)} ({f(t['low'], 3)}-{f(t['high'], 3)}) | "
                      f"{f(t['mean'] / p if p else None)} | {f(t['mean'] / b if b else None)} | "
-                     f"{f(a['stalls']['mean'], 0)} | {a['livelocks']} | {f(a['training_seconds']['mean'], 1)} | "
+                     f"{f(a['stalls']['mean'], 0)} | {a['livelocks']} | {f(a['handoff_share']['mean'])} | "
+                     f"{f(a['training_seconds']['mean'], 1)} | "
                      f"{a['n_states']} | {a['table_bytes'] / 1e6:.2f} | {a['n_free']} |")
     return "\n".join(lines)
 

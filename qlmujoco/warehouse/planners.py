@@ -36,10 +36,11 @@ METHODS = {
     "cbs": ("qlmujoco.warehouse.planners", "CBSPlanner"),
     "ql_shared": ("qlmujoco.warehouse.ql_shared", "QLSharedPlanner"),
     "ql_shared_escape": ("qlmujoco.warehouse.ql_shared", "QLSharedEscapePlanner"),
+    "ql_shared_pibt": ("qlmujoco.warehouse.ql_shared", "QLSharedPIBTPlanner"),
     "ql_eq31": ("qlmujoco.warehouse.ql_eq31", "Eq31Planner"),
 }
-GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_eq31")
-LEARNED = ("ql_shared", "ql_shared_escape", "ql_eq31")
+GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31")
+LEARNED = ("ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31")
 """The shared-table methods (`qlmujoco.warehouse.ql_shared`, `qlmujoco.warehouse.ql_eq31`): trained
 once per layout and seed, their records carry the training's fields."""
 LIBRARY_ONLY = ("ql_eq31",)

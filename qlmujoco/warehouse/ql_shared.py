@@ -491,7 +491,7 @@ def train_table(graph, seed: int = 0, config: QLConfig = QLConfig()) -> TrainedT
     enc = build_encoding(graph, config.block_size)
     nbr = np.asarray(graph.neighbors, dtype=np.int64)
     q = np.full((enc.n_stored, N_ACTIONS), config.q_init, dtype=np.float32)
-    rng = np.array([np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(1)], dtype=np.uint64)
+    rng = np.array([(int(seed) * 0x9E3779B97F4A7C15 + 1) % 2**64], dtype=np.uint64)
     n_cells = float(enc.node_block.shape[0])
     episodes = updates = 0
     parts = []
@@ -598,7 +598,10 @@ def composed_check(table: TrainedTable, graph, goals=None) -> dict:
 
 
 def table_path(graph, seed: int, config: QLConfig, folder: FilePath = TABLE_DIR) -> FilePath:
-    key = hashlib.sha256(json.dumps([layout_digest(graph), seed, config.to_dict()], sort_keys=True).encode())
+    """The cached table's file: the layout's digest, then a hash of (digest, seed, config, this module's
+    source: an edit of the trainer trains afresh)."""
+    code = hashlib.sha256(FilePath(__file__).read_bytes()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([layout_digest(graph), seed, config.to_dict(), code], sort_keys=True).encode())
     return FilePath(folder) / f"{layout_digest(graph)}_{key.hexdigest()[:12]}.npz"
 
 
@@ -711,7 +714,8 @@ class QLSharedPlanner:
         out = {k: m[k] for k in ("training_seconds", "training_episodes", "table_bytes", "n_states",
                                  "n_stored_states", "n_free", "not_arriving_parts_first", "not_arriving_parts_final",
                                  "longer_parts_final", "digest")}
-        out.update(stalls=self.stalls, escapes=self.escapes, escape=self.escape, patience=self.patience)
+        out.update(stalls=self.stalls, escapes=self.escapes, escape=self.escape, patience=self.patience,
+                   handoff_steps=getattr(self, "handoffs", 0))
         return out
 
 
@@ -728,3 +732,29 @@ def describe(graph, config: QLConfig = QLConfig()) -> str:
     enc = count_states(graph, config.block_size)
     return (f"{enc} stored states ({enc * N_BITS} with neighbour bits), {enc * N_ACTIONS * 4 / 1e6:.1f} MB "
             f"float32; {math.ceil(memory_bytes(graph, config.block_size) / 1e6)} MB while training")
+
+
+class QLSharedPIBTPlanner(QLSharedPlanner):
+    """`QLSharedPlanner` with the second livelock-breaking rule: a PIBT hand-off. Each step the
+    table's greedy step is computed (its stall detector updated); when some robot is stalled
+    (``patience`` steps without progress), the whole step is PIBT's (`qlmujoco.mapf.pibt`, Okumura
+    et al. 2022, the same follow rule) instead, until no robot is stalled. PIBT's priorities are
+    kept up to date every step. ``handoffs`` counts the steps PIBT made."""
+
+    name = "ql_shared_pibt"
+
+    def reset(self, graph, action_model, n_robots, seed) -> None:
+        from qlmujoco.mapf.pibt import PIBTPlanner
+
+        super().reset(graph, action_model, n_robots, seed)
+        self.pibt = PIBTPlanner(follow=self.follow)
+        self.pibt.reset(graph, action_model, n_robots, seed)
+        self.handoffs = 0
+
+    def step(self, positions, headings, goals, time_limit_s: float = 1.0):
+        nxt, _ = super().step(positions, headings, goals, time_limit_s)
+        if (self.stall >= self.patience).any():
+            self.handoffs += 1
+            return self.pibt.step(positions, headings, goals, time_limit_s)
+        self.pibt.priorities(np.asarray(positions, dtype=np.int32), np.asarray(goals, dtype=np.int32))
+        return nxt, headings
