@@ -18,6 +18,12 @@ there from `qlmujoco.fleet.centralized`) are one-shot solvers, wrapped here as r
 
 Both plan on grid4 moves only (their space-time A* has no headings); the study refuses them with
 the rotation model. Following: ``follow="any"`` (the League's rule).
+
+The learned methods (`LEARNED`, issue 22): ``ql_shared`` (chapter 3's shared table with a state
+that grows with the floor, `qlmujoco.warehouse.ql_shared`), ``ql_shared_escape`` (the same with the
+random back-off of stalled robots), ``ql_shared_pibt`` (the same with a PIBT hand-off while a robot
+is stalled) and ``ql_eq31`` (eq. 3.1's own table, the library only, `qlmujoco.warehouse.ql_eq31`);
+grid4 only.
 """
 
 from __future__ import annotations
