@@ -18,6 +18,12 @@ there from `qlmujoco.fleet.centralized`) are one-shot solvers, wrapped here as r
 
 Both plan on grid4 moves only (their space-time A* has no headings); the study refuses them with
 the rotation model. Following: ``follow="any"`` (the League's rule).
+
+The learned methods (`LEARNED`, issue 22): ``ql_shared`` (chapter 3's shared table with a state
+that grows with the floor, `qlmujoco.warehouse.ql_shared`), ``ql_shared_escape`` (the same with the
+random back-off of stalled robots), ``ql_shared_pibt`` (the same with a PIBT hand-off while a robot
+is stalled) and ``ql_eq31`` (eq. 3.1's own table, the library only, `qlmujoco.warehouse.ql_eq31`);
+grid4 only.
 """
 
 from __future__ import annotations
@@ -34,8 +40,16 @@ METHODS = {
     "windowed": ("qlmujoco.mapf.windowed", "WindowedPlanner"),
     "prioritized": ("qlmujoco.warehouse.planners", "PrioritizedPlanner"),
     "cbs": ("qlmujoco.warehouse.planners", "CBSPlanner"),
+    "ql_shared": ("qlmujoco.warehouse.ql_shared", "QLSharedPlanner"),
+    "ql_shared_escape": ("qlmujoco.warehouse.ql_shared", "QLSharedEscapePlanner"),
+    "ql_shared_pibt": ("qlmujoco.warehouse.ql_shared", "QLSharedPIBTPlanner"),
+    "ql_eq31": ("qlmujoco.warehouse.ql_eq31", "Eq31Planner"),
 }
-GRID4_ONLY = ("prioritized", "cbs")
+GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31")
+LEARNED = ("ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31")
+"""The shared-table methods (`qlmujoco.warehouse.ql_shared`, `qlmujoco.warehouse.ql_eq31`): trained
+once per layout and seed, their records carry the training's fields."""
+LIBRARY_ONLY = ("ql_eq31",)
 
 
 def available_methods() -> list[str]:
@@ -50,10 +64,11 @@ def available_methods() -> list[str]:
     return out
 
 
-def make_planner(method: str):
-    """A fresh planner object of ``method`` (a key of `METHODS`)."""
+def make_planner(method: str, **options):
+    """A fresh planner object of ``method`` (a key of `METHODS`); ``options`` go to a learned
+    method's constructor (`LEARNED`: ``table``, ``follow``, ...)."""
     module, cls = METHODS[method]
-    return getattr(importlib.import_module(module), cls)()
+    return getattr(importlib.import_module(module), cls)(**options)
 
 
 def _solvers():
