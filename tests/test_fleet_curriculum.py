@@ -174,3 +174,24 @@ def test_compare_pools_seeds_with_a_wilson_interval():
     lo, hi = (centre - half) / (1 + z * z / 200), (centre + half) / (1 + z * z / 200)
     assert row[2] == "196/200" and row[3] == f"{100 * lo:.1f}-{100 * hi:.1f}"
     assert row[4] == f"{(99 * 40 + 97 * 44) / 196:.2f}" and row[5] == "44.00"  # weighted by runs, not by seeds
+
+
+def test_every_start_of_a_phase_is_trained_once(tiny, monkeypatch):
+    # Each phase's levels together draw from every node but the goal, for every goal, once.
+    seen = []
+    original = train._Trainer.run
+
+    def spy(self, stage, phase, level, goal, episodes, pool, *rest, **kw):
+        if phase in cl.PHASES:
+            seen.append((stage, phase, pool.copy()))
+        return original(self, stage, phase, level, goal, episodes, pool, *rest, **kw)
+
+    monkeypatch.setattr(train._Trainer, "run", spy)
+    cur = cl.generated_curriculum(tiny)
+    train.train_curriculum(tiny, train.TrainConfig(certify=False), seed=0, stages=(1, 2, 3), curriculum=cur)
+    for plan in cur.phases:
+        rows = np.concatenate([p for s, ph, p in seen if (s, ph) == (plan.stage, plan.phase)])
+        want = []
+        for goal_nodes, b, d, st in cl.phase_goals(tiny, cur, plan.stage, plan.phase, plan.floor):
+            want += [(n, b, d, st) for n in range(tiny.n_nodes) if n not in np.atleast_1d(goal_nodes)]
+        assert sorted(map(tuple, rows.tolist())) == sorted(want), (plan.stage, plan.phase)
