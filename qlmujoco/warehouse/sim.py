@@ -216,82 +216,112 @@ def simulate_window(free, positions, *, schedule: str = "adg", cell_size: float 
     return out
 
 
-def _drive(adg: ADG, fleet: _Fleet, factors, schedule: str, step_s: float, width: int, record_dt) -> dict:
-    """Execute the moves (module docstring); returns failure, move end times, waits, the closest
-    approach and the kept samples."""
-    data, s, n = fleet.data, fleet.scene.cell_size, adg.n_robots
-    state = ADGState(adg)
-    controllers = [VectorFieldController(speed=SPEED * f) for f in factors]
-    limits = [STEP_TIME_FACTOR * (s / (SPEED * f) + math.pi * LOOKAHEAD / (SPEED * f)) + STEP_TIME_MARGIN
-              for f in factors]
-    ends = [np.full(m.shape[0], np.nan) for m in adg.moves]
-    began, done_at = np.zeros(n), np.full(n, np.nan)
-    wait_s, min_gap, failure = np.zeros(n), math.inf, ""
-    samples: dict[str, list] = {"t": [], "qpos": [], "done": []}
-    next_sample = 0.0
-    period = fleet.nsub * fleet.model.opt.timestep
-    while not state.finished():
-        for i in range(n):
+class _Moves:
+    """The moves under way in one `simulate_window` run: who drives which move since when, who
+    waits, when each move ended (module docstring)."""
+
+    def __init__(self, adg: ADG, fleet: _Fleet, factors, schedule: str, step_s: float, width: int):
+        self.adg, self.fleet, self.schedule, self.step_s, self.width = adg, fleet, schedule, step_s, width
+        s, n = fleet.scene.cell_size, adg.n_robots
+        self.state = ADGState(adg)
+        self.controllers = [VectorFieldController(speed=SPEED * f) for f in factors]
+        self.limits = [STEP_TIME_FACTOR * (s / (SPEED * f) + math.pi * LOOKAHEAD / (SPEED * f)) + STEP_TIME_MARGIN
+                       for f in factors]
+        self.ends = [np.full(m.shape[0], np.nan) for m in adg.moves]
+        self.began, self.done_at = np.zeros(n), np.full(n, np.nan)
+        self.wait_s, self.min_gap = np.zeros(n), math.inf
+        self.period = fleet.nsub * fleet.model.opt.timestep
+
+    def start_ready(self) -> None:
+        """Start every idle robot's next move that may start (the graph, or the plan's clock)."""
+        state, t = self.state, self.fleet.data.time
+        for i in range(self.adg.n_robots):
             if state.busy(i) or state.finished(i):
                 continue
             a = int(state.done[i])
-            if schedule == "adg":
+            if self.schedule == "adg":
                 go = state.can_start(i)
             else:  # the plan's clock: the move of step k at k * step_s
-                go = data.time + 1e-9 >= adg.moves[i][a, 2] * step_s
+                go = t + 1e-9 >= self.adg.moves[i][a, 2] * self.step_s
             if go:
                 state.started[i] += 1
-                controllers[i].reset(_move_path(adg.moves[i][a], width, s))
-                began[i], done_at[i] = data.time, np.nan
+                self.controllers[i].reset(_move_path(self.adg.moves[i][a], self.width, self.fleet.scene.cell_size))
+                self.began[i], self.done_at[i] = t, np.nan
             else:
-                wait_s[i] += period
-        if not any(state.busy(i) for i in range(n)) and schedule == "adg":
+                self.wait_s[i] += self.period
+
+    def commands(self) -> dict:
+        """Each robot's drive-loop commands for the next control period (idle robots: zero)."""
+        fleet, out = self.fleet, {}
+        for i in range(self.adg.n_robots):
+            left = right = 0.0
+            if self.state.busy(i) and not self.controllers[i].done:
+                left, right = self.controllers[i](*fleet.loops[i].observe(*fleet.pose(i)))
+                if self.controllers[i].done:
+                    self.done_at[i], left, right = fleet.data.time, 0.0, 0.0
+            out[i] = fleet.loops[i].command(left, right)
+        return out
+
+    def note_gap(self) -> None:
+        """Keep the closest approach of two robots' axle centres."""
+        n = self.adg.n_robots
+        if n > 1:
+            xy = np.array([self.fleet.pose(i)[:2] for i in range(n)])
+            d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+            self.min_gap = min(self.min_gap, float(d[np.triu_indices(n, 1)].min()))
+
+    def settle(self) -> str:
+        """Finish the moves whose robot has arrived and come to rest; a failure line for a move
+        past its time limit, else ""."""
+        fleet, state, t = self.fleet, self.state, self.fleet.data.time
+        for i in range(self.adg.n_robots):
+            if not state.busy(i):
+                continue
+            a = int(state.done[i])
+            if not math.isnan(self.done_at[i]) and (fleet.at_rest(i) or t - self.done_at[i] >= SETTLE_LIMIT):
+                self.ends[i][a] = t
+                state.finish(i)
+            elif t - self.began[i] > self.limits[i]:
+                step = int(self.adg.moves[i][a, 2])
+                return f"robot {i}: move {a} (plan step {step}) not done within {self.limits[i]:.1f} s"
+        return ""
+
+
+def _drive(adg: ADG, fleet: _Fleet, factors, schedule: str, step_s: float, width: int, record_dt) -> dict:
+    """Execute the moves (module docstring); returns failure, move end times, waits, the closest
+    approach and the kept samples."""
+    data, n = fleet.data, adg.n_robots
+    moves = _Moves(adg, fleet, factors, schedule, step_s, width)
+    samples: dict[str, list] = {"t": [], "qpos": [], "done": []}
+    next_sample, failure = 0.0, ""
+
+    def sample():
+        samples["t"].append(float(data.time))
+        samples["qpos"].append(data.qpos.copy())
+        samples["done"].append(moves.state.done.copy())
+
+    while not moves.state.finished():
+        moves.start_ready()
+        if schedule == "adg" and not any(moves.state.busy(i) for i in range(n)):
             failure = f"no robot can start at t = {data.time:.1f} s: the dependency graph has a cycle"
             break
         if record_dt is not None and data.time + 1e-9 >= next_sample:
-            samples["t"].append(float(data.time))
-            samples["qpos"].append(data.qpos.copy())
-            samples["done"].append(state.done.copy())
+            sample()
             next_sample += record_dt
-        poses = [fleet.pose(i) for i in range(n)]
-        commands = {}
-        for i in range(n):
-            left = right = 0.0
-            if state.busy(i) and not controllers[i].done:
-                left, right = controllers[i](*fleet.loops[i].observe(*poses[i]))
-                if controllers[i].done:
-                    done_at[i], left, right = data.time, 0.0, 0.0
-            commands[i] = fleet.loops[i].command(left, right)
-        fleet.advance(commands, np.ones(n, dtype=bool))
+        fleet.advance(moves.commands(), np.ones(n, dtype=bool))
         fleet.count_contacts()
-        xy = np.array([fleet.pose(i)[:2] for i in range(n)])
-        if n > 1:
-            d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
-            min_gap = min(min_gap, float(d[np.triu_indices(n, 1)].min()))
+        moves.note_gap()
         if not np.isfinite(data.qpos).all():
             failure = f"NaN or inf in the state at t = {data.time:.1f} s"
             break
-        for i in range(n):
-            if not state.busy(i):
-                continue
-            settled = not math.isnan(done_at[i]) and (fleet.at_rest(i) or data.time - done_at[i] >= SETTLE_LIMIT)
-            if settled:
-                ends[i][int(state.done[i])] = data.time
-                state.finish(i)
-            elif data.time - began[i] > limits[i]:
-                a = int(state.done[i])
-                failure = (f"robot {i}: move {a} (plan step {int(adg.moves[i][a, 2])}) not done within "
-                           f"{limits[i]:.1f} s")
-                break
+        failure = moves.settle()
         if failure:
             break
     if record_dt is not None:
-        samples["t"].append(float(data.time))
-        samples["qpos"].append(data.qpos.copy())
-        samples["done"].append(state.done.copy())
-    ends = [np.where(np.isnan(e), data.time, e) for e in ends] if failure else ends
+        sample()
+    ends = [np.where(np.isnan(e), data.time, e) for e in moves.ends] if failure else moves.ends
     trajectory = {k: np.array(v) for k, v in samples.items()} if record_dt is not None else None
-    return dict(failure=failure, ends=ends, wait_s=wait_s, min_gap=min_gap if n > 1 else math.nan,
+    return dict(failure=failure, ends=ends, wait_s=moves.wait_s, min_gap=moves.min_gap if n > 1 else math.nan,
                 trajectory=trajectory)
 
 
