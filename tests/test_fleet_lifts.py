@@ -88,6 +88,8 @@ def test_capacity_two_takes_a_robot_that_calls_while_the_doors_are_open():
     slow = lifts.LiftTimes(call_s=3.0, door_s=12.0, travel_s=8.0, capacity=2)
     both = lifts.run_policy_lifts(LIB, _table(rules), _task([E0, x0]), slow, max_steps=5)
     assert (both.in_car[3] == [True, True]).all()
+    # at 10 s robot 0 waits aboard for the doors (15 s): it may leave at 15 + 8 + 12 = 35 s, 25 s on
+    assert both.lift_log[2][0] == ((0,), (), pytest.approx(25.0))
     one = lifts.run_policy_lifts(LIB, _table(rules), _task([E0, x0]), lifts.LiftTimes(3.0, 12.0, 8.0, 1), max_steps=8)
     assert one.in_car[3].tolist() == [True, False] and one.run.positions[3, 1] == E0
     # full, it leaves when its doors close (15 s) though robot 1 waits: arrives 23 s, robot 0 out
