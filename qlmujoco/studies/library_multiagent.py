@@ -29,6 +29,9 @@ serves streams drawn from N, apart from every training seed's (the same streams 
 ``ql_cl_tl_escape``, the same table with the escape rule on the same streams;
 ``--allocation auction`` hands the books out by an auction at time 0 instead of the fixed queue
 (`qlmujoco.fleet.allocation`; records carry ``allocation``);
+``--lifts resource`` makes each channel a lift car with call, door and travel times, a capacity,
+landing queues and no contact inside (`qlmujoco.fleet.lifts`; the learned fleets only; records
+carry ``lifts`` and, with resource, the ``lift_*`` times and capacity);
 ``--cbs-budgets 50 500 5000`` one CBS method per budget (``cbs``, ``cbs_500``, ``cbs_5000``;
 records carry ``cbs_budget`` and ``cbs_fallback_share``).
 
