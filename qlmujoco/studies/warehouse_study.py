@@ -220,7 +220,8 @@ def train_tables(args, say) -> None:
     problem = args.problem_obj
     graph = problem.graph()
     for m in dict.fromkeys(m for m in args.methods if m in LEARNED):
-        if m in ("ql_shared_escape", "ql_shared_pibt") and "ql_shared" in args.methods:
+        if (m in ("ql_shared_escape", "ql_shared_pibt") and "ql_shared" in args.methods
+                or m == "ql_eq31_bits0" and "ql_eq31" in args.methods):
             continue  # the same table
         for s in range(args.first_seed, args.first_seed + args.seeds):
             planner = make_planner(m, **planner_options({"method": m, "ql_block": args.ql_block, "ql_table": None if

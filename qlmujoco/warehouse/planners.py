@@ -22,8 +22,8 @@ the rotation model. Following: ``follow="any"`` (the League's rule).
 The learned methods (`LEARNED`, issue 22): ``ql_shared`` (chapter 3's shared table with a state
 that grows with the floor, `qlmujoco.warehouse.ql_shared`), ``ql_shared_escape`` (the same with the
 random back-off of stalled robots), ``ql_shared_pibt`` (the same with a PIBT hand-off while a robot
-is stalled) and ``ql_eq31`` (eq. 3.1's own table, the library only, `qlmujoco.warehouse.ql_eq31`);
-grid4 only.
+is stalled) and ``ql_eq31`` (eq. 3.1's own table, the library only, `qlmujoco.warehouse.ql_eq31`; ``ql_eq31_bits0``
+reads only its states without a robot around); grid4 only.
 """
 
 from __future__ import annotations
@@ -44,12 +44,13 @@ METHODS = {
     "ql_shared_escape": ("qlmujoco.warehouse.ql_shared", "QLSharedEscapePlanner"),
     "ql_shared_pibt": ("qlmujoco.warehouse.ql_shared", "QLSharedPIBTPlanner"),
     "ql_eq31": ("qlmujoco.warehouse.ql_eq31", "Eq31Planner"),
+    "ql_eq31_bits0": ("qlmujoco.warehouse.ql_eq31", "Eq31Bits0Planner"),
 }
-GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31")
-LEARNED = ("ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31")
+GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31", "ql_eq31_bits0")
+LEARNED = ("ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31", "ql_eq31_bits0")
 """The shared-table methods (`qlmujoco.warehouse.ql_shared`, `qlmujoco.warehouse.ql_eq31`): trained
 once per layout and seed, their records carry the training's fields."""
-LIBRARY_ONLY = ("ql_eq31",)
+LIBRARY_ONLY = ("ql_eq31", "ql_eq31_bits0")
 
 
 def available_methods() -> list[str]:

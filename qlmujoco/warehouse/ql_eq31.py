@@ -47,8 +47,9 @@ def cached_fleet_table(seed: int, folder: FilePath = TABLE_DIR):
 
 
 @numba.njit(cache=True)
-def eq31_step(q, next_node, n_bays, n_dp, pos, p, d, stage, out):
-    """One index-order step of the eq. 3.1 table (module docstring); ``stage`` < 0 waits."""
+def eq31_step(q, next_node, n_bays, n_dp, pos, p, d, stage, use_bits, out):
+    """One index-order step of the eq. 3.1 table (module docstring); ``stage`` < 0 waits; without
+    ``use_bits`` every robot reads its bits-0 state (the moves onto robots still masked)."""
     n_nodes = next_node.shape[0]
     occ = np.full(n_nodes, -1, dtype=np.int64)
     for i in range(pos.shape[0]):
@@ -58,7 +59,7 @@ def eq31_step(q, next_node, n_bays, n_dp, pos, p, d, stage, out):
         out[i] = v
         if stage[i] < 0:
             continue
-        bits = kernels.neighbour_bits(next_node, occ, v, i)
+        bits = kernels.neighbour_bits(next_node, occ, v, i) if use_bits else 0
         s = kernels.encode(v, p[i], d[i], stage[i], bits, n_bays, n_dp)
         best = WAIT
         for a in range(N_ACTIONS - 1):
@@ -76,6 +77,7 @@ class Eq31Planner:
     """Eq. 3.1's table on the library problem (module docstring); grid4 only, library only."""
 
     name = "ql_eq31"
+    use_bits = True
 
     def __init__(self, folder: FilePath = TABLE_DIR, **_):
         self.folder = FilePath(folder)
@@ -105,7 +107,7 @@ class Eq31Planner:
             else:
                 self.stage[i] = -1
         eq31_step(self.q, self.next_node, len(self.lib.bays), len(self.lib.delivery),
-                  np.asarray(positions, dtype=np.int64), self.p, self.d, self.stage, self.out)
+                  np.asarray(positions, dtype=np.int64), self.p, self.d, self.stage, self.use_bits, self.out)
         return self.out.astype(np.int32), headings
 
     def training_record(self) -> dict:
@@ -114,3 +116,12 @@ class Eq31Planner:
         n = n_states(self.lib)
         return {"training_seconds": self.seconds, "training_episodes": self.episodes, "n_states": n,
                 "table_bytes": int(self.q.nbytes), "n_stored_states": n, "n_free": self.lib.n_nodes}
+
+
+class Eq31Bits0Planner(Eq31Planner):
+    """`Eq31Planner` reading only the bits-0 states of the same table, the moves onto robots masked:
+    what ql_shared does with its own table. Between the two, only what stage 4 learned on the states
+    with a robot around differs (the diagnostic of the library's loss, docs/warehouse_learned.md)."""
+
+    name = "ql_eq31_bits0"
+    use_bits = False
