@@ -223,3 +223,29 @@ def test_study_records_carry_the_training(tmp_path, monkeypatch):
     assert rec["table_bytes"] == Q.count_states(g, 3) * 20 and rec["n_states"] == Q.count_states(g, 3) * 16
     assert rec["training_seconds"] > 0 and rec["training_episodes"] > 0 and rec["valid"]
     assert list((tmp_path / "results" / "ql_shared").glob(f"{Q.layout_digest(g)}_*.npz"))
+
+
+def test_t8_expansion_by_hand_and_stage4_learns_only_states_with_a_robot_around(tmp_path):
+    from qlmujoco.warehouse import ql_fleet as F
+
+    q = np.array([[10.0, 15.0, 20.0, 35.0, -5.0]], dtype=np.float32)  # section 3.3.4.1's example
+    qf = F.expand_t8(q)
+    assert qf.shape == (16, 5) and (qf[0] == q[0]).all()
+    np.testing.assert_allclose(qf[0b1000], [8, 12, 16, -100, -4])  # a robot behind slot 3 only
+    np.testing.assert_allclose(qf[0b0101], [-100, 12, -100, 28, -4])
+    g = _grid(["......", ".@..@.", "......", "......"])
+    table = F.train_fleet_table(g, 0, Q.QLConfig(block_size=2), F.FleetConfig(episodes=300, robots=4, steps=30),
+                                folder=tmp_path)
+    base = Q.cached_table(g, 0, Q.QLConfig(block_size=2), tmp_path)
+    assert (table.q[::16] == base.q).all()  # the single-robot part is left as the arrival check passed it
+    assert not np.allclose(table.q, F.expand_t8(base.q)) and table.meta["fleet_updates"] > 0
+    assert table.meta["table_bytes"] == Q.count_states(g, 2) * 16 * 5 * 4
+
+
+def test_fleet_planner_steps_pass_the_validator(tmp_path, monkeypatch):
+    from qlmujoco.warehouse import ql_fleet as F
+
+    monkeypatch.chdir(tmp_path)
+    r = run_lifelong(load_problem("wh_12x12_s0"), F.QLFleetEscapePlanner(fleet=F.FleetConfig(episodes=200, robots=6)),
+                     robots=30, steps=60, action_model="grid4", bound=False)
+    assert r.valid and r.tasks_finished > 0

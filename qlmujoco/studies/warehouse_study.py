@@ -169,6 +169,8 @@ def _check_learned(ap, args, problem) -> None:
             ap.error(f"--ql-table {exc}")
         args.ql_block = meta["config"]["block_size"]
     need = ql_shared.memory_bytes(graph, args.ql_block) / 1e6
+    if any(m.startswith("ql_fleet") for m in learned):
+        need *= ql_shared.N_BITS  # the neighbour part stored (qlmujoco.warehouse.ql_fleet)
     if need > args.ql_memory_mb:
         ap.error(f"--ql-memory-mb {args.ql_memory_mb:g}: {problem.name} with --ql-block {args.ql_block} has "
                  f"{ql_shared.count_states(graph, args.ql_block)} states, {need:.0f} MB while training (allowed: up to "
@@ -221,7 +223,7 @@ def train_tables(args, say) -> None:
     graph = problem.graph()
     for m in dict.fromkeys(m for m in args.methods if m in LEARNED):
         if (m in ("ql_shared_escape", "ql_shared_pibt") and "ql_shared" in args.methods
-                or m == "ql_eq31_bits0" and "ql_eq31" in args.methods):
+                or m == "ql_eq31_bits0" and "ql_eq31" in args.methods or m == "ql_fleet_escape" and "ql_fleet" in args.methods):
             continue  # the same table
         for s in range(args.first_seed, args.first_seed + args.seeds):
             planner = make_planner(m, **planner_options({"method": m, "ql_block": args.ql_block, "ql_table": None if

@@ -22,7 +22,8 @@ the rotation model. Following: ``follow="any"`` (the League's rule).
 The learned methods (`LEARNED`, issue 22): ``ql_shared`` (chapter 3's shared table with a state
 that grows with the floor, `qlmujoco.warehouse.ql_shared`), ``ql_shared_escape`` (the same with the
 random back-off of stalled robots), ``ql_shared_pibt`` (the same with a PIBT hand-off while a robot
-is stalled) and ``ql_eq31`` (eq. 3.1's own table, the library only, `qlmujoco.warehouse.ql_eq31`; ``ql_eq31_bits0``
+is stalled), ``ql_fleet`` and ``ql_fleet_escape`` (the same encoding with chapter 3's fleet stage: the
+neighbour part stored and learned, `qlmujoco.warehouse.ql_fleet`) and ``ql_eq31`` (eq. 3.1's own table, the library only, `qlmujoco.warehouse.ql_eq31`; ``ql_eq31_bits0``
 reads only its states without a robot around); grid4 only.
 """
 
@@ -43,11 +44,13 @@ METHODS = {
     "ql_shared": ("qlmujoco.warehouse.ql_shared", "QLSharedPlanner"),
     "ql_shared_escape": ("qlmujoco.warehouse.ql_shared", "QLSharedEscapePlanner"),
     "ql_shared_pibt": ("qlmujoco.warehouse.ql_shared", "QLSharedPIBTPlanner"),
+    "ql_fleet": ("qlmujoco.warehouse.ql_fleet", "QLFleetPlanner"),
+    "ql_fleet_escape": ("qlmujoco.warehouse.ql_fleet", "QLFleetEscapePlanner"),
     "ql_eq31": ("qlmujoco.warehouse.ql_eq31", "Eq31Planner"),
     "ql_eq31_bits0": ("qlmujoco.warehouse.ql_eq31", "Eq31Bits0Planner"),
 }
-GRID4_ONLY = ("prioritized", "cbs", "ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31", "ql_eq31_bits0")
-LEARNED = ("ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_eq31", "ql_eq31_bits0")
+LEARNED = ("ql_shared", "ql_shared_escape", "ql_shared_pibt", "ql_fleet", "ql_fleet_escape", "ql_eq31", "ql_eq31_bits0")
+GRID4_ONLY = ("prioritized", "cbs") + LEARNED
 """The shared-table methods (`qlmujoco.warehouse.ql_shared`, `qlmujoco.warehouse.ql_eq31`): trained
 once per layout and seed, their records carry the training's fields."""
 LIBRARY_ONLY = ("ql_eq31", "ql_eq31_bits0")
