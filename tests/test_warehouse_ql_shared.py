@@ -234,7 +234,7 @@ def test_t8_expansion_by_hand_and_stage4_learns_only_states_with_a_robot_around(
     np.testing.assert_allclose(qf[0b1000], [8, 12, 16, -100, -4])  # a robot behind slot 3 only
     np.testing.assert_allclose(qf[0b0101], [-100, 12, -100, 28, -4])
     g = _grid(["......", ".@..@.", "......", "......"])
-    table = F.train_fleet_table(g, 0, Q.QLConfig(block_size=2), F.FleetConfig(episodes=300, robots=4, steps=30),
+    table = F.train_fleet_table(g, 0, Q.QLConfig(block_size=2), F.FleetConfig(robot_steps=36_000, robots=4, steps=30),
                                 folder=tmp_path)
     base = Q.cached_table(g, 0, Q.QLConfig(block_size=2), tmp_path)
     assert (table.q[::16] == base.q).all()  # the single-robot part is left as the arrival check passed it
@@ -246,6 +246,6 @@ def test_fleet_planner_steps_pass_the_validator(tmp_path, monkeypatch):
     from qlmujoco.warehouse import ql_fleet as F
 
     monkeypatch.chdir(tmp_path)
-    r = run_lifelong(load_problem("wh_12x12_s0"), F.QLFleetEscapePlanner(fleet=F.FleetConfig(episodes=200, robots=6)),
+    r = run_lifelong(load_problem("wh_12x12_s0"), F.QLFleetEscapePlanner(fleet=F.FleetConfig(robot_steps=120_000, robots=6)),
                      robots=30, steps=60, action_model="grid4", bound=False)
     assert r.valid and r.tasks_finished > 0

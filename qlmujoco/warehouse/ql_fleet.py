@@ -8,7 +8,9 @@ stage to the same encoding:
 1. the single-robot table of `ql_shared.cached_table` (curriculum, arrival check);
 2. T8 (`qlmujoco.fleet.train.transfer_to_neighbours`): each of the 16 neighbour patterns gets 80 %
    of the bits-0 values and -100 for the moves onto a robot; table (n_stored x 16, 5), float32;
-3. stage 4: ``episodes`` lifelong episodes of ``robots`` robots on distinct seeded starts and goals
+3. stage 4: lifelong episodes of ``robots`` robots (default one for 25 free cells: Table 5's 4
+   robots on the library's 106 nodes), as many as a budget of 8 million robot-steps allows (20,000
+   episodes of 100 steps on the library), on distinct seeded starts and goals
    (a robot that arrives gets a new goal), ``steps`` steps each, decisions in index order on the
    state as the robots before it left the floor, epsilon-greedy (``epsilon``), a move onto a robot
    a collision (-150, the robot stays), Q-learning only on the states with a robot around (chapter
@@ -38,14 +40,26 @@ TABLE_DIR = FilePath("results") / "ql_fleet"
 R_COLLISION = -150.0
 
 
+FREE_CELLS_PER_ROBOT = 25
+"""Stage 4's density, generated from the layout: one robot for 25 free cells (Table 5's largest
+level, 4 robots, on the library's 106 nodes), at least 2."""
+
+
 @dataclass(frozen=True)
 class FleetConfig:
-    """Stage 4's budget (module docstring)."""
+    """Stage 4's budget (module docstring); ``robots`` None: from the layout (`FREE_CELLS_PER_ROBOT`)."""
 
-    episodes: int = 20_000
-    robots: int = 8
+    robot_steps: int = 8_000_000
+    robots: int | None = None
     steps: int = 100
     epsilon: float = 0.1
+
+    def fleet_size(self, n_free: int) -> int:
+        return self.robots if self.robots is not None else max(2, round(n_free / FREE_CELLS_PER_ROBOT))
+
+    def episodes(self, n_free: int) -> int:
+        """Episodes of the budget: ``robot_steps`` robot-steps (20,000 episodes of 4 robots on the library)."""
+        return max(1, self.robot_steps // (self.fleet_size(n_free) * self.steps))
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -172,14 +186,16 @@ def train_fleet_table(graph, seed: int = 0, config: Q.QLConfig = Q.QLConfig(), f
     e = base.encoding
     qf = expand_t8(base.q)
     rng = np.array([(int(seed) * 0x9E3779B97F4A7C15 + 7) % 2**64], dtype=np.uint64)
+    n_free = int(graph.free.sum())
     updates = stage4(qf, np.asarray(graph.neighbors, dtype=np.int64), e.offset, e.node_block, e.near, e.local,
-                     e.region_size, np.flatnonzero(graph.free).astype(np.int64), fleet.robots, fleet.steps,
-                     fleet.episodes, fleet.epsilon, config.alpha, config.gamma, float(graph.free.shape[0]), rng)
+                     e.region_size, np.flatnonzero(graph.free).astype(np.int64), fleet.fleet_size(n_free), fleet.steps,
+                     fleet.episodes(n_free), fleet.epsilon, config.alpha, config.gamma, float(graph.free.shape[0]), rng)
     seconds = time.perf_counter() - t0
     meta = dict(base.meta)
-    meta.update(fleet=fleet.to_dict(), fleet_seconds=seconds, fleet_updates=int(updates),
+    meta.update(fleet=fleet.to_dict(), fleet_robots=fleet.fleet_size(n_free), fleet_episodes=fleet.episodes(n_free),
+                fleet_seconds=seconds, fleet_updates=int(updates),
                 training_seconds=base.meta["training_seconds"] + seconds,
-                training_episodes=base.meta["training_episodes"] + fleet.episodes,
+                training_episodes=base.meta["training_episodes"] + fleet.episodes(n_free),
                 table_bytes=int(qf.nbytes), n_stored_states=int(qf.shape[0]))
     return Q.TrainedTable(q=qf, encoding=e, meta=meta)
 
