@@ -33,7 +33,10 @@ serves streams drawn from N, apart from every training seed's (the same streams 
 landing queues and no contact inside (`qlmujoco.fleet.lifts`; the learned fleets only; records
 carry ``lifts`` and, with resource, the ``lift_*`` times and capacity);
 ``--cbs-budgets 50 500 5000`` one CBS method per budget (``cbs``, ``cbs_500``, ``cbs_5000``;
-records carry ``cbs_budget`` and ``cbs_fallback_share``).
+records carry ``cbs_budget`` and ``cbs_fallback_share``); ``--centralized ql_shared ql_fleet_escape
+...`` the learned floor-state tables of the warehouse study on the library's streams
+(`qlmujoco.fleet.lifelong.FLOOR_STATE`; records carry ``training_seed``, ``table_digest``,
+``table_bytes`` and the table's ``training_seconds`` and ``training_episodes``).
 
 Every training and evaluation job runs through `qlmujoco.store.compute` (``--jobs`` worker
 processes, or ``--backend ray``), so an interrupted run loses nothing that finished.
@@ -146,7 +149,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--centralized", nargs="+", choices=("prioritized", "cbs") + LIFELONG,
                     default=["prioritized", "cbs"],
                     help="centralized planners (default prioritized cbs; pibt and lacam are the warehouse study's "
-                         "lifelong planners, under the same movement rule: qlmujoco.fleet.lifelong)")
+                         "lifelong planners, under the same movement rule: qlmujoco.fleet.lifelong; ql_shared, "
+                         "ql_shared_escape, ql_fleet and ql_fleet_escape its learned floor-state tables, one per "
+                         "training seed: docs/warehouse_learned.md)")
     ap.add_argument("--no-centralized", action="store_true", help="skip the centralized planners")
     ap.add_argument("--no-learned", action="store_true",
                     help="skip our curriculum + transfer table (the planners and the bound alone, on the same streams)")

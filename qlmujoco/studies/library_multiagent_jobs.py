@@ -146,9 +146,12 @@ def _planned_job(library, task: dict) -> dict:
 
 
 def _lifelong_job(library, task: dict, all_tasks: list) -> dict:
-    """A block of runs of a lifelong planner (`qlmujoco.fleet.lifelong`), each seeded by its run."""
+    """A block of runs of a lifelong planner (`qlmujoco.fleet.lifelong`), each seeded by its run; a
+    learned one (`lifelong.FLOOR_STATE`) with the table of the job's training seed (``table``:
+    `lifelong.table_record`) and its back-off moves (``escapes``)."""
     s = task["seed"] if task.get("eval_seed") is None else task["eval_seed"]
     out = [lifelong.run_lifelong(library, t, task["robots"], task["method"], handover=task["handover"],
+                                 train_seed=task["seed"],
                                  seed=int(np.random.SeedSequence([s, task["first_run"] + k, task["robots"], 9])
                                           .generate_state(1)[0]))
            for k, t in enumerate(all_tasks)]
@@ -158,6 +161,9 @@ def _lifelong_job(library, task: dict, all_tasks: list) -> dict:
                 "cbs_calls": 0, "cbs_fallbacks": 0, "planner_steps": int(sum(st.steps for _, st in out)),
                 "planner_fallbacks": int(sum(st.fallbacks for _, st in out)),
                 "planner_timeouts": int(sum(st.timeouts for _, st in out))})
+    if task["method"] in lifelong.FLOOR_STATE:
+        rec.update(table=lifelong.table_record(library, task["method"], task["seed"]),
+                   escapes=[int(st.escapes) for _, st in out])
     return rec
 
 

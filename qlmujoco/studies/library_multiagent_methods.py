@@ -93,4 +93,6 @@ def method_label(method: str, config: dict | None = None, episodes: int | None =
     if method == "cbs" or method.startswith("cbs_"):
         return f"CBS, {cbs_budget or DEFAULT_CBS_BUDGET:,} expansions per event"
     return {"prioritized": "prioritized planning", "lower_bound": "lower bound", "pibt": "PIBT (lifelong)",
-            "lacam": "LaCAM (lifelong, PIBT fallback)"}.get(method, method)
+            "lacam": "LaCAM (lifelong, PIBT fallback)", "ql_shared": "ql_shared (floor state, no stage 4)",
+            "ql_shared_escape": "ql_shared + back-off", "ql_fleet": "ql_fleet (floor state + stage 4)",
+            "ql_fleet_escape": "ql_fleet + back-off"}.get(method, method)

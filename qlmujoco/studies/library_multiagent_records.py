@@ -99,6 +99,8 @@ def build_records(args, results: list[dict]) -> tuple[list[dict], dict]:
                         steps = sum(b["planner_steps"] for b in blocks)
                         rec["planner_fallback_share"] = sum(b["planner_fallbacks"] for b in blocks) / steps if steps else None
                         rec["planner_timeouts"] = int(sum(b["planner_timeouts"] for b in blocks))
+                    if "table" in blocks[0]:  # a learned lifelong planner: its table's provenance
+                        rec.update(blocks[0]["table"])
                     rows.append((rec, runs))
             if (s, n) in bounds:
                 totals = bounds[(s, n)]
@@ -136,8 +138,8 @@ def add_provenance(rec: dict, training: dict, args) -> None:
     tr = training.get(base)
     rec["label"] = method_label(rec["method"], (tr or {}).get("config"), (tr or {}).get("episodes"),
                                 rec.get("cbs_budget"))
-    rec["training_episodes"] = int(tr["episodes"]) if tr else 0
-    rec["training_seconds"] = float(tr["total_seconds"]) if tr else 0.0
+    rec["training_episodes"] = int(tr["episodes"]) if tr else int(rec.get("training_episodes", 0))
+    rec["training_seconds"] = float(tr["total_seconds"]) if tr else float(rec.get("training_seconds", 0.0))
     rec["eval_seed"] = getattr(args, "eval_seed", None)
     rec["bay_order"] = getattr(args, "bay_order", "uniform")
     rec["allocation"] = getattr(args, "allocation", "queue")

@@ -279,19 +279,8 @@ class QLFleetPlanner(Q.QLSharedPlanner):
         super().__init__(None, escape=escape, **kwargs)
         self.fleet = fleet
 
-    def reset(self, graph, action_model, n_robots, seed) -> None:
-        if action_model != "grid4":
-            raise ValueError(f"{self.name} plans grid4 moves only, not {action_model!r}")
-        self.table = cached_fleet_table(graph, seed, self.config, self.fleet)
-        e = self.table.encoding
-        self._args = (self.table.q, np.asarray(graph.neighbors, dtype=np.int64), e.offset, e.node_block, e.near,
-                      e.local, e.region_size)
-        self.best = np.full(n_robots, -np.inf)
-        self.stall = np.zeros(n_robots, dtype=np.int64)
-        self.last_goal = np.full(n_robots, -1, dtype=np.int64)
-        self.rng = np.array([np.uint64(seed) + np.uint64(0x5EED)], dtype=np.uint64)
-        self.out = np.zeros(n_robots, dtype=np.int64)
-        self.escapes = self.stalls = 0
+    def _load(self, graph, seed: int) -> Q.TrainedTable:
+        return cached_fleet_table(graph, seed, self.config, self.fleet)
 
     def step(self, positions, headings, goals, time_limit_s: float = 1.0):
         taken, stalls = fleet_step_bits(*self._args, np.asarray(positions, dtype=np.int64),

@@ -672,24 +672,35 @@ class QLSharedPlanner:
         escape: probability of the livelock-breaking rule's random action (0: greedy only).
         patience: steps without progress before the rule may act.
         config: training parameters when training.
-        follow: the problem's follow rule ("none" forbids entering a node vacated in the step).
+        follow: the problem's follow rule ("none" forbids entering a node vacated in the step;
+            "any" and chapter 3's "lower" allow it: decisions in index order, so a node vacated in
+            the step was vacated by a lower index).
+        train_seed: the table's training seed; None: each reset's seed (one table per run).
+            Given, every reset takes that seed's table, loaded once and kept while the layout is
+            the same, and the reset's seed seeds the back-off alone.
     """
 
     name = "ql_shared"
 
     def __init__(self, table=None, escape: float = 0.0, patience: int = 4, config: QLConfig = QLConfig(),
-                 follow: str = "any", folder: FilePath = TABLE_DIR):
+                 follow: str = "any", folder: FilePath = TABLE_DIR, train_seed: int | None = None):
         self.table_file, self.escape, self.patience = table, float(escape), int(patience)
         self.config, self.follow, self.folder = config, follow, FilePath(folder)
+        self.train_seed, self._loaded = train_seed, None
         self.escapes = self.stalls = 0
+
+    def _load(self, graph, seed: int) -> TrainedTable:
+        """The table of training seed ``seed`` on ``graph``: the given file, else the cache."""
+        if self.table_file is not None:
+            return load_table(self.table_file, graph)
+        return cached_table(graph, seed, self.config, self.folder)
 
     def reset(self, graph, action_model, n_robots, seed) -> None:
         if action_model != "grid4":
             raise ValueError(f"{self.name} plans grid4 moves only, not {action_model!r}")
-        if self.table_file is not None:
-            self.table = load_table(self.table_file, graph)
-        else:
-            self.table = cached_table(graph, seed, self.config, self.folder)
+        key = (layout_digest(graph), seed if self.train_seed is None else int(self.train_seed))
+        if self._loaded != key:
+            self.table, self._loaded = self._load(graph, key[1]), key
         e = self.table.encoding
         self._args = (self.table.q, np.asarray(graph.neighbors, dtype=np.int64), e.offset, e.node_block, e.near,
                       e.local, e.region_size)
