@@ -98,6 +98,21 @@ def test_aggregate_over_seeds():
     assert agg["steps_per_robot_all_runs_max"] == 122.0 and math.isnan(agg["efficiency_normalized_mean"])
 
 
+def test_the_pooled_table_pools_the_seeds_runs():
+    """2 of 3 runs, then 1 of 3: 3 of 6 pooled, Wilson's 95 % interval 0.188-0.812 by hand
+    ((p + z^2/2n) / (1 + z^2/n) = 0.5, half-width z sqrt(p(1-p)/n + z^2/4n^2) / (1 + z^2/n) = 0.312)."""
+    recs = [{"method": "ql_fleet", "robots": 3, "seed": s, "success_rate": k / 3, "successful_runs": k, "runs": 3,
+             "steps_per_robot": 50.0 + s, "steps_per_robot_all_runs": 60.0 + s, "total_steps": 150.0,
+             "total_steps_all_runs": 180.0, "efficiency_normalized": float("nan"), "label": "ql_fleet",
+             "training_episodes": 0, "training_seconds": 0.0}
+            for s, k in ((0, 2), (1, 1))]
+    (agg,) = lmr.aggregate(recs, [0, 1])
+    from qlmujoco.studies.library_multiagent_tables import table_pooled
+
+    (row,) = table_pooled([agg]).splitlines()[1:]
+    assert row.split() == ["3", "ql_fleet", "6", "50%", "19-81", "50.50", "60.50"]
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fleet")

@@ -60,7 +60,7 @@ from .library_multiagent_mujoco import mujoco_outputs
 from .library_multiagent_outputs import figure_plain, figure_steps, figure_training, write_summary, write_training
 from .library_multiagent_records import build_records, published_efficiency  # noqa: F401 (report)
 from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_budgets, table_certificate, table_common,
-                                        table_livelocks, table_plain_curve, table_seeds)
+                                        table_livelocks, table_plain_curve, table_pooled, table_seeds)
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.fleet import allocation, lifts, tasks, train
 from qlmujoco.fleet.curriculum import CURRICULA
@@ -278,6 +278,10 @@ def run_study(args, files: RunFiles, t_start: float, load_start: str) -> dict:
     if len(args.seeds) > 1:
         print(f"\nOurs over the seeds {args.seeds}:")
         print(table_seeds(records))
+        print(f"\nEvery method over the seeds {args.seeds} (success over all {len(args.seeds)} x {args.runs} runs with"
+              " Wilson's 95 % interval; steps/robot: the mean of the seeds' means, over the successful runs and over"
+              " every run):")
+        print(table_pooled(records))
     if not args.no_centralized:
         for s in args.seeds[:1]:
             print(f"\nTotal steps on the runs ours, prioritized and CBS all finished (seed {s}):")

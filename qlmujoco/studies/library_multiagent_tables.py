@@ -102,6 +102,22 @@ def table_seeds(records: list[dict], method: str = "ql_cl_tl") -> str:
     return "\n".join(lines)
 
 
+def table_pooled(records: list[dict]) -> str:
+    """Every method over the seeds, by fleet size: success over every run of every seed with its
+    Wilson 95 % interval (the runs pooled), steps per robot over the successful runs and over every
+    run (the means of the seeds' means)."""
+    rows = sorted((r for r in records if "seeds" in r and r["method"] not in _CURVE_ONLY),
+                  key=lambda r: (r["robots"], _order(r["method"])))
+    width = max([16] + [len(r.get("label", r["method"])) for r in rows])
+    lines = [f"{'robots':>6} {'method':{width}s} {'runs':>5} {'success':>7} {'95 % CI':>7} {'steps/robot':>11}"
+             f" {'all runs':>8}"]
+    for r in rows:
+        lines.append(f"{r['robots']:6d} {r.get('label', r['method']):{width}s} {r['runs']:5d}"
+                     f" {_pct(r['success_rate_mean'])} {_ci(r, 'success_pooled_ci_low', 'success_pooled_ci_high'):>7}"
+                     f" {_f(r['steps_per_robot_mean'], 2, 11)} {_f(r['steps_per_robot_all_runs_mean'], 2, 8)}")
+    return "\n".join(lines)
+
+
 def table_common(records: list[dict], seed: int) -> str:
     """Total steps on the runs that ours and both planners all finished: the fair comparison of
     motion (averages over each method's own successes favour the method that fails the hard runs)."""
