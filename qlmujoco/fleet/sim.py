@@ -101,7 +101,7 @@ CHASSIS_BIT = 4
 """Collision bit of the robots' chassis: they collide with each other (and, via bit 2, shelves)."""
 ELEVATOR_CELLS = 1.0
 """A grid step with an elevator ride lasts at least as long as driving this many cells at
-`SPEED` (assumed: one cell, 4.4 s in the default cells)."""
+`SPEED` (assumed: one cell, 0.6 m at 0.12 m/s = 5.0 s in the default cells)."""
 CONTROL_HZ = 20.0
 """Control rate, Hz (as `simulate.CONTROL_HZ`)."""
 FOLLOW_GAP = 0.6
