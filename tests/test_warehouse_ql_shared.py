@@ -205,6 +205,9 @@ def test_bad_input_one_line_exit_2_before_any_work(tmp_path, capsys):
          "serves the library only"),
         (["--problem", "warehouse_small", "--robots", "10", "--methods", "pibt", "--ql-block", "3"],
          "--ql-block: only with --methods ql_shared"),
+        # ql_fleet trains its own table (the neighbour part stored): a saved table would be ignored
+        (["--problem", "warehouse_small", "--robots", "10", "--methods", "ql_shared", "ql_fleet_escape",
+          "--action-model", "grid4", "--ql-table", str(other)], "not --methods ql_fleet_escape"),
     ]
     for argv, says in cases:
         _refused(capsys, argv + ["--out", str(out)], says)

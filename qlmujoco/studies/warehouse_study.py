@@ -169,6 +169,10 @@ def _check_learned(ap, args, problem) -> None:
         return
     graph = problem.graph()
     if args.ql_table is not None:
+        fleet = [m for m in learned if m.startswith("ql_fleet")]
+        if fleet:  # its table stores the neighbour part: a saved ql_shared table is not one
+            ap.error(f"--ql-table: only with ql_shared, ql_shared_escape or ql_shared_pibt, not --methods {fleet[0]} "
+                     f"(it trains and caches its own table with the neighbour part)")
         try:
             meta = ql_shared.check_table_for(args.ql_table, graph)
         except ql_shared.TableError as exc:
