@@ -15,6 +15,7 @@ from qlmujoco.warehouse.league import write_league
 from qlmujoco.warehouse.lifelong import run_lifelong
 from qlmujoco.warehouse.problem import Problem
 from qlmujoco.warehouse.problems import load_problem
+from warehouse_helpers import study_refused
 
 
 def _grid(rows):
@@ -176,14 +177,6 @@ def test_rotation_model_refused_by_the_planner():
         Q.QLSharedPlanner().reset(_grid(["..."]), "rotation", 1, 0)
 
 
-def _refused(capsys, argv, says):
-    with pytest.raises(SystemExit) as exit_:
-        commands.run("warehouse_study", argv)
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "error:" in err[0] and says in err[0], err
-
-
 def test_bad_input_one_line_exit_2_before_any_work(tmp_path, capsys):
     out = tmp_path / "out"
     # a station cut off: a map of two rooms, a task's errand in the room without robots
@@ -210,7 +203,7 @@ def test_bad_input_one_line_exit_2_before_any_work(tmp_path, capsys):
           "--action-model", "grid4", "--ql-table", str(other)], "not --methods ql_fleet_escape"),
     ]
     for argv, says in cases:
-        _refused(capsys, argv + ["--out", str(out)], says)
+        study_refused(capsys, argv + ["--out", str(out)], says)
     assert not out.exists()
     assert not (tmp_path / "results").exists()
 

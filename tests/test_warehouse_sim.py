@@ -15,6 +15,7 @@ from qlmujoco.warehouse.lifelong import run_lifelong
 from qlmujoco.warehouse.planners import make_planner
 from qlmujoco.warehouse.problems import load_problem
 from qlmujoco.warehouse.sim import step_seconds, simulate_window, tasks_after_moves
+from warehouse_helpers import study_refused
 
 
 def test_two_pioneers_in_a_corridor_the_first_slowed():
@@ -66,14 +67,6 @@ def test_tasks_after_moves_by_hand():
     assert tasks_after_moves(plan, done)[0].tolist() == [0, 2, 2]
 
 
-def _refused(capsys, argv, says):
-    with pytest.raises(SystemExit) as exit_:
-        commands.run("warehouse_study", argv)
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "error:" in err[0] and says in err[0], err
-
-
 def test_bad_window_options_are_one_line_before_any_work(tmp_path, capsys):
     out = tmp_path / "out"
     a_file = tmp_path / "file"
@@ -92,7 +85,7 @@ def test_bad_window_options_are_one_line_before_any_work(tmp_path, capsys):
         (["--problem", "library", "--robots", "5", "--simulate"], "--simulate: library is not a grid"),
     ]
     for argv, says in cases:
-        _refused(capsys, argv + ["--out", str(out)], says)
+        study_refused(capsys, argv + ["--out", str(out)], says)
     assert not out.exists()
     args = parse_args(small + ["--simulate", "--sim-robots", "10", "--sim-steps", "50", "--out", str(out)])
     assert (args.sim_robots, args.sim_steps, args.sim_schedule) == (10, 50, "adg")  # the limits themselves pass

@@ -8,14 +8,7 @@ from qlmujoco.studies import commands
 from qlmujoco.studies.warehouse_study import aggregate, mean_interval, saturation, wilson
 from qlmujoco.warehouse.league import write_league
 from qlmujoco.warehouse.problems import load_problem
-
-
-def _refused(capsys, argv, says):
-    with pytest.raises(SystemExit) as exit_:
-        commands.run("warehouse_study", argv)
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "error:" in err[0] and says in err[0], err
+from warehouse_helpers import study_refused
 
 
 def test_bad_input_is_one_line_exit_2_before_any_work(tmp_path, capsys):
@@ -39,7 +32,7 @@ def test_bad_input_is_one_line_exit_2_before_any_work(tmp_path, capsys):
         (["--problem", "library", "--robots", "5", "--action-model", "rotation"], "the rotation model needs headings"),
     ]
     for argv, says in cases:
-        _refused(capsys, argv + ["--out", str(out)], says)
+        study_refused(capsys, argv + ["--out", str(out)], says)
     assert not out.exists()
 
 

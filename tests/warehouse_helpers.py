@@ -1,7 +1,19 @@
-"""A planner for one robot alone, for the simulator's tests: a shortest step by the distance tables."""
+"""Helpers of the warehouse tests: a planner for one robot alone (a shortest step by the distance
+tables), and the check that the warehouse study refuses an input in one line."""
 
+import pytest
 
 from qlmujoco.mapf.graph import distances_to, rotation_distances_to
+from qlmujoco.studies import commands
+
+
+def study_refused(capsys, argv, says):
+    """``warehouse_study argv`` exits 2 with one stderr line, an argparse error containing ``says``."""
+    with pytest.raises(SystemExit) as exit_:
+        commands.run("warehouse_study", argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error:" in err[0] and says in err[0], err
 
 
 class AlonePlanner:
