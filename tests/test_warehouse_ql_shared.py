@@ -245,3 +245,32 @@ def test_fleet_planner_steps_pass_the_validator(tmp_path, monkeypatch):
     r = run_lifelong(load_problem("wh_12x12_s0"), F.QLFleetEscapePlanner(fleet=F.FleetConfig(robot_steps=120_000, robots=6)),
                      robots=30, steps=60, action_model="grid4", bound=False)
     assert r.valid and r.tasks_finished > 0
+
+
+def test_a_table_with_the_neighbour_part_is_read_on_the_state_with_its_bits():
+    """`fleet_step` with ``with_bits`` (ql_fleet's table, row ``state * 16 + bits``): robot 0 in the
+    middle of a 3 x 3 floor, robot 1 to its north (graph slot 3). Its bits-0 row prefers east, its
+    row with the north bit set prefers west: it must go west, and without ``with_bits`` (a table of
+    bits-0 rows, ql_shared's) east. A step that read the bits-0 row for both would go east twice."""
+    g = _grid(["..."] * 3)
+    enc = Q.build_encoding(g, 4)
+    nbr = np.asarray(g.neighbors, dtype=np.int64)
+    centre, north, goal = 4, 1, 8
+    s0 = Q.state_of(enc.offset, enc.node_block, enc.near, enc.local, enc.region_size, centre, goal)
+
+    def step(q, with_bits):
+        out = np.zeros(2, dtype=np.int64)
+        Q.fleet_step(q, nbr, enc.offset, enc.node_block, enc.near, enc.local, enc.region_size,
+                     np.array([centre, north], dtype=np.int64), np.array([goal, north], dtype=np.int64), False, 0.0, 4,
+                     np.full(2, -np.inf), np.zeros(2, dtype=np.int64), np.full(2, -1, dtype=np.int64),
+                     np.array([1], dtype=np.uint64), out, with_bits)
+        return out.tolist()
+
+    east, west = 0, 2
+    q_bits = np.zeros((enc.n_stored * Q.N_BITS, Q.N_ACTIONS), dtype=np.float32)
+    q_bits[s0 * Q.N_BITS, east] = 1.0
+    q_bits[s0 * Q.N_BITS + (1 << 3), west] = 1.0
+    assert step(q_bits, True) == [centre - 1, north]  # west (col - 1), robot 1 on its goal waits
+    q_plain = np.zeros((enc.n_stored, Q.N_ACTIONS), dtype=np.float32)
+    q_plain[s0, east], q_plain[s0, west] = 1.0, 0.5
+    assert step(q_plain, False) == [centre + 1, north]

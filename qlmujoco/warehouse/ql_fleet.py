@@ -17,8 +17,8 @@ stage to the same encoding:
    3's stage 4, `qlmujoco.fleet.kernels.LEARN_NEIGHBOURS`), bootstrapping from the state after
    every robot moved, an arrival terminal (+100).
 
-The planner (`QLFleetPlanner`, method ``ql_fleet``) reads the state with its bits and still masks
-the moves onto robots (a collision would fail the validator); with ``escape`` it adds the random
+The planner (`QLFleetPlanner`, method ``ql_fleet``; `ql_shared.fleet_step` with ``with_bits``)
+reads the state with its bits and still masks the moves onto robots (a collision would fail the validator); with ``escape`` it adds the random
 back-off of `ql_shared.fleet_step`. Grid4 only.
 """
 
@@ -33,6 +33,7 @@ from pathlib import Path as FilePath
 import numba
 import numpy as np
 
+from ..fleet.kernels import neighbour_bits
 from ..qlearning import _next_random
 from . import ql_shared as Q
 
@@ -63,16 +64,6 @@ class FleetConfig:
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
-
-
-@numba.njit(cache=True, inline="always")
-def _bits(nbr, occ, v, me):
-    b = 0
-    for a in range(4):
-        u = nbr[v, a]
-        if u >= 0 and occ[u] >= 0 and occ[u] != me:
-            b |= 1 << a
-    return b
 
 
 @numba.njit(cache=True)
@@ -115,7 +106,7 @@ def stage4(qf, nbr, offset, node_block, near, local, region_size, free_nodes, ro
         for _ in range(steps):
             for i in range(robots):
                 v = pos[i]
-                s = Q.state_of(offset, node_block, near, local, region_size, v, goal[i]) * Q.N_BITS + _bits(nbr, occ, v, i)
+                s = Q.state_of(offset, node_block, near, local, region_size, v, goal[i]) * Q.N_BITS + neighbour_bits(nbr, occ, v, i)
                 states[i] = s
                 if _next_random(rng) < epsilon:
                     k = 1
@@ -151,7 +142,7 @@ def stage4(qf, nbr, offset, node_block, near, local, region_size, free_nodes, ro
                 future = 0.0
                 if not arrived[i]:
                     v = pos[i]
-                    s2 = Q.state_of(offset, node_block, near, local, region_size, v, goal[i]) * Q.N_BITS + _bits(nbr, occ, v, i)
+                    s2 = Q.state_of(offset, node_block, near, local, region_size, v, goal[i]) * Q.N_BITS + neighbour_bits(nbr, occ, v, i)
                     future = qf[s2, Q._greedy(qf, s2, nbr, v)]
                 qf[s, acts[i]] += alpha * (rew[i] + gamma * future - qf[s, acts[i]])
                 updates += 1
@@ -215,65 +206,11 @@ def cached_fleet_table(graph, seed: int, config: Q.QLConfig = Q.QLConfig(), flee
     return table
 
 
-@numba.njit(cache=True)
-def fleet_step_bits(q, nbr, offset, node_block, near, local, region_size, pos, goals, follow_none, escape,
-                    patience, best_value, stall, last_goal, rng, out):
-    """`ql_shared.fleet_step` reading the state with its neighbour bits (module docstring)."""
-    n_nodes = nbr.shape[0]
-    occ = np.full(n_nodes, -1, dtype=np.int64)
-    vacated = np.zeros(n_nodes, dtype=np.bool_)
-    for i in range(pos.shape[0]):
-        occ[pos[i]] = i
-    taken = stalls = 0
-    for i in range(pos.shape[0]):
-        v, g = pos[i], goals[i]
-        out[i] = v
-        if v == g:
-            continue
-        s0 = Q.state_of(offset, node_block, near, local, region_size, v, g)
-        s = s0 * Q.N_BITS + _bits(nbr, occ, v, i)
-        top = q[s0 * Q.N_BITS, Q.WAIT]
-        for a in range(4):
-            if nbr[v, a] >= 0 and q[s0 * Q.N_BITS, a] > top:
-                top = q[s0 * Q.N_BITS, a]
-        key = g if near[node_block[v], node_block[g]] else -2 - g
-        if key != last_goal[i] or top > best_value[i] + 1e-6:
-            best_value[i], stall[i], last_goal[i] = top, 0, key
-        else:
-            stall[i] += 1
-            if stall[i] == patience:
-                stalls += 1
-        best, allowed = Q.WAIT, 1
-        for a in range(4):
-            u = nbr[v, a]
-            if u >= 0 and occ[u] < 0 and not (follow_none and vacated[u]):
-                allowed += 1
-                if q[s, a] > q[s, best]:
-                    best = a
-        if escape > 0.0 and stall[i] >= patience and _next_random(rng) < escape:
-            pick = int(_next_random(rng) * allowed)
-            best = Q.WAIT
-            for a in range(4):
-                u = nbr[v, a]
-                if u >= 0 and occ[u] < 0 and not (follow_none and vacated[u]):
-                    if pick == 0:
-                        best = a
-                        break
-                    pick -= 1
-            taken += 1
-        if best != Q.WAIT:
-            u = nbr[v, best]
-            occ[v] = -1
-            vacated[v] = True
-            occ[u] = i
-            out[i] = u
-    return taken, stalls
-
-
 class QLFleetPlanner(Q.QLSharedPlanner):
     """ql_shared with the fleet stage (module docstring); ``escape`` as `ql_shared.QLSharedPlanner`."""
 
     name = "ql_fleet"
+    with_bits = True
 
     def __init__(self, table=None, escape: float = 0.0, fleet: FleetConfig = FleetConfig(), **kwargs):
         super().__init__(None, escape=escape, **kwargs)
@@ -281,14 +218,6 @@ class QLFleetPlanner(Q.QLSharedPlanner):
 
     def _load(self, graph, seed: int) -> Q.TrainedTable:
         return cached_fleet_table(graph, seed, self.config, self.fleet)
-
-    def step(self, positions, headings, goals, time_limit_s: float = 1.0):
-        taken, stalls = fleet_step_bits(*self._args, np.asarray(positions, dtype=np.int64),
-                                        np.asarray(goals, dtype=np.int64), self.follow == "none", self.escape,
-                                        self.patience, self.best, self.stall, self.last_goal, self.rng, self.out)
-        self.escapes += taken
-        self.stalls += stalls
-        return self.out.astype(np.int32), headings
 
 
 class QLFleetEscapePlanner(QLFleetPlanner):

@@ -66,6 +66,7 @@ from pathlib import Path as FilePath
 import numba
 import numpy as np
 
+from ..fleet.kernels import neighbour_bits
 from ..qlearning import _next_random
 
 BLOCK_SIZE = 4
@@ -353,7 +354,7 @@ def composed_failures(q, nbr, offset, node_block, near, local, region_size, free
 
 @numba.njit(cache=True)
 def fleet_step(q, nbr, offset, node_block, near, local, region_size, pos, goals, follow_none,
-               escape, patience, best_value, stall, last_goal, rng, out):
+               escape, patience, best_value, stall, last_goal, rng, out, with_bits=False):
     """One step of the greedy shared-table fleet, decisions in index order (chapter 3).
 
     Robot i sees the robots before it on their new nodes and the others on their old ones; a move
@@ -367,7 +368,10 @@ def fleet_step(q, nbr, offset, node_block, near, local, region_size, pos, goals,
     (the simulator's own counter sees only a repeated *joint* state). The livelock-breaking rule
     (``escape`` > 0): a stalled robot takes, with probability ``escape``, a uniform action among
     waiting and its unmasked moves (random back-off, as chapter 3's `qlmujoco.fleet.kernels`
-    ``policy_episode`` escape). ``out``: next nodes. Returns (escapes taken, stalls begun)."""
+    ``policy_episode`` escape). ``out``: next nodes. ``with_bits``: the table stores the neighbour
+    part (`qlmujoco.warehouse.ql_fleet`: row ``state * 16 + bits``); the robot then chooses on its
+    state with the neighbour bits, and the stall detector still reads its bits-0 state. Returns
+    (escapes taken, stalls begun)."""
     n_nodes = nbr.shape[0]
     occ = np.full(n_nodes, -1, dtype=np.int64)
     vacated = np.zeros(n_nodes, dtype=np.bool_)
@@ -379,12 +383,15 @@ def fleet_step(q, nbr, offset, node_block, near, local, region_size, pos, goals,
         out[i] = v
         if v == g:
             continue
-        s = state_of(offset, node_block, near, local, region_size, v, g)
+        row = state_of(offset, node_block, near, local, region_size, v, g)  # its bits-0 state
+        if with_bits:
+            row *= N_BITS
+        s = row + neighbour_bits(nbr, occ, v, i) if with_bits else row
         best = WAIT
-        top = q[s, WAIT]
+        top = q[row, WAIT]
         for a in range(4):
-            if nbr[v, a] >= 0 and q[s, a] > top:
-                top = q[s, a]
+            if nbr[v, a] >= 0 and q[row, a] > top:
+                top = q[row, a]
         key = g if near[node_block[v], node_block[g]] else -2 - g  # a new goal or key kind: afresh
         if key != last_goal[i] or top > best_value[i] + 1e-6:
             best_value[i] = top
@@ -681,6 +688,8 @@ class QLSharedPlanner:
     """
 
     name = "ql_shared"
+    with_bits = False
+    """The table stores the neighbour part (`fleet_step`'s ``with_bits``; `qlmujoco.warehouse.ql_fleet`)."""
 
     def __init__(self, table=None, escape: float = 0.0, patience: int = 4, config: QLConfig = QLConfig(),
                  follow: str = "any", folder: FilePath = TABLE_DIR, train_seed: int | None = None):
@@ -714,7 +723,8 @@ class QLSharedPlanner:
     def step(self, positions, headings, goals, time_limit_s: float = 1.0):
         taken, stalls = fleet_step(*self._args, np.asarray(positions, dtype=np.int64),
                                    np.asarray(goals, dtype=np.int64), self.follow == "none", self.escape,
-                                   self.patience, self.best, self.stall, self.last_goal, self.rng, self.out)
+                                   self.patience, self.best, self.stall, self.last_goal, self.rng, self.out,
+                                   self.with_bits)
         self.escapes += taken
         self.stalls += stalls
         return self.out.astype(np.int32), headings
