@@ -26,7 +26,8 @@ copies, so the stored table is 1/16 of the state count. There is no fleet-learni
 3's stage 4 would need the neighbour part stored): with the mask and decisions in index order a
 move onto a robot cannot be chosen at all, so what stage 4 taught (do not collide) holds by
 construction; what it could not teach (to leave a standing jam) is the livelock-breaking rule's job
-(`fleet_step`, ``escape``).
+(`fleet_step`, ``escape``). `qlmujoco.warehouse.ql_fleet` (methods ``ql_fleet``, ``ql_fleet_escape``)
+is the same encoding with the neighbour part stored and a stage 4 that learns it.
 
 Two learned parts, both Markov and both trained by tabular Q-learning (Watkins), with chapter 3's
 reward (eq. 3.5: -1 a step, -6 a wait, the distance penalty -D / (2 N) with D the breadth-first
