@@ -72,6 +72,18 @@ def _random_free(free_nodes, rng):
 
 
 @numba.njit(cache=True)
+def _draw_goal(i, pos, goal, dist, free_nodes, nbr, allowed, rng):
+    """Robot i's next goal, a uniform free node other than its own, and its distance table."""
+    g = _random_free(free_nodes, rng)
+    while g == pos[i]:
+        g = _random_free(free_nodes, rng)
+    goal[i] = g
+    target = np.zeros(nbr.shape[0], dtype=np.bool_)
+    target[g] = True
+    dist[i] = Q.domain_distances(nbr, allowed, target)
+
+
+@numba.njit(cache=True)
 def stage4(qf, nbr, offset, node_block, near, local, region_size, free_nodes, robots, steps, episodes,
            epsilon, alpha, gamma, n_cells, rng):
     """Stage 4 (module docstring) on ``qf`` (n_stored * 16, 5), each robot's distances by a BFS from
@@ -96,31 +108,14 @@ def stage4(qf, nbr, offset, node_block, near, local, region_size, free_nodes, ro
             pos[i] = v
             occ[v] = i
         for i in range(robots):
-            g = _random_free(free_nodes, rng)
-            while g == pos[i]:
-                g = _random_free(free_nodes, rng)
-            goal[i] = g
-            target = np.zeros(n, dtype=np.bool_)
-            target[g] = True
-            dist[i] = Q.domain_distances(nbr, allowed, target)
+            _draw_goal(i, pos, goal, dist, free_nodes, nbr, allowed, rng)
         for _ in range(steps):
             for i in range(robots):
                 v = pos[i]
                 s = Q.state_of(offset, node_block, near, local, region_size, v, goal[i]) * Q.N_BITS + neighbour_bits(nbr, occ, v, i)
                 states[i] = s
                 if _next_random(rng) < epsilon:
-                    k = 1
-                    for a in range(4):
-                        if nbr[v, a] >= 0:
-                            k += 1
-                    pick = int(_next_random(rng) * k)
-                    act = Q.WAIT
-                    for a in range(4):
-                        if nbr[v, a] >= 0:
-                            if pick == 0:
-                                act = a
-                                break
-                            pick -= 1
+                    act = Q.random_action(nbr, v, rng)
                 else:
                     act = Q._greedy(qf, s, nbr, v)
                 acts[i] = act
@@ -148,13 +143,7 @@ def stage4(qf, nbr, offset, node_block, near, local, region_size, free_nodes, ro
                 updates += 1
             for i in range(robots):
                 if arrived[i]:
-                    g = _random_free(free_nodes, rng)
-                    while g == pos[i]:
-                        g = _random_free(free_nodes, rng)
-                    goal[i] = g
-                    target = np.zeros(n, dtype=np.bool_)
-                    target[g] = True
-                    dist[i] = Q.domain_distances(nbr, allowed, target)
+                    _draw_goal(i, pos, goal, dist, free_nodes, nbr, allowed, rng)
     return updates
 
 

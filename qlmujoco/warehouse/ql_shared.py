@@ -249,6 +249,22 @@ def _greedy(q, s, nbr, node):
     return best
 
 
+@numba.njit(cache=True, inline="always")
+def random_action(nbr, node, rng):
+    """A uniform action among waiting and the moves that exist from ``node`` (other robots ignored)."""
+    k = 1
+    for a in range(4):
+        if nbr[node, a] >= 0:
+            k += 1
+    pick = int(_next_random(rng) * k)
+    for a in range(4):
+        if nbr[node, a] >= 0:
+            if pick == 0:
+                return a
+            pick -= 1
+    return WAIT
+
+
 @numba.njit(cache=True)
 def part_episodes(q, nbr, states, target, dist, n_cells, starts, eps_max, eps_min, max_steps, alpha, gamma, rng):
     """Q-learning episodes of one part (module docstring), one per entry of ``starts``, each with an
@@ -267,18 +283,7 @@ def part_episodes(q, nbr, states, target, dist, n_cells, starts, eps_max, eps_mi
         for step in range(max_steps):
             s = states[v]
             if step == 0 or _next_random(rng) < eps:
-                k = 1
-                for a in range(4):
-                    if nbr[v, a] >= 0:
-                        k += 1
-                pick = int(_next_random(rng) * k)
-                a = WAIT
-                for b in range(4):
-                    if nbr[v, b] >= 0:
-                        if pick == 0:
-                            a = b
-                            break
-                        pick -= 1
+                a = random_action(nbr, v, rng)
             else:
                 a = _greedy(q, s, nbr, v)
             u = v if a == WAIT else nbr[v, a]
