@@ -97,6 +97,13 @@ def test_oscillation_broken_by_finishes_is_no_livelock():
     assert r.tasks_finished == 20 and r.livelocks == 0
 
 
+def test_going_back_the_way_it_came_after_an_errand_is_no_livelock():
+    # one robot fetches at 4 and delivers at 0: on the way back it stands on 3, 2, 1 again, but
+    # with another goal; no joint state repeats between two errands
+    r = run_lifelong(corridor(5, [(4, 0)], assignment="nearest"), AlonePlanner(), steps=24)
+    assert r.tasks_finished == 3 and r.errands_finished == 6 and r.livelocks == 0
+
+
 class Slow(AlonePlanner):
     name = "slow"
 

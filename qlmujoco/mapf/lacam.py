@@ -86,11 +86,13 @@ def _key(pos: np.ndarray, head: np.ndarray | None) -> bytes:
 
 def search(graph: Graph, table: np.ndarray, slots: np.ndarray, starts: np.ndarray, headings: np.ndarray | None,
            goals: np.ndarray, needs: np.ndarray, priority: np.ndarray, follow: int, rng: np.random.Generator,
-           deadline: float, occupied: np.ndarray, reserved: np.ndarray) -> SearchResult:
+           deadline: float, occupied: np.ndarray, reserved: np.ndarray, parked: np.ndarray | None = None) -> SearchResult:
     """LaCAM from ``starts`` (int64 (n,)) to ``goals``; the arguments are those the planner has
     checked: ``table`` int32 (K, n_nodes, 1 or 4) distance rows and ``slots`` each robot's row,
     ``needs`` bool (n,) the robots the goal test asks for, ``priority`` the start's,
-    ``deadline`` a `time.perf_counter` value, ``occupied``/``reserved`` int32 (n_nodes,) all -1."""
+    ``deadline`` a `time.perf_counter` value, ``occupied``/``reserved`` int32 (n_nodes,) all -1;
+    ``parked`` bool (n,) or None: robots held in place in the first step (the root's successors
+    only; later steps may move them, as they will be free by then)."""
     n = starts.size
     rotation = headings is not None
     nb = graph.neighbors
@@ -112,10 +114,17 @@ def search(graph: Graph, table: np.ndarray, slots: np.ndarray, starts: np.ndarra
         c = node.tree.popleft()
         if c.depth < n:
             i = int(node.order[c.depth])
-            for v, h in _successors(table, slots[i], nb, int(node.pos[i]), int(node.head[i]), rotation, rng):
+            if parked is not None and node is root and parked[i]:
+                succ = [(int(node.pos[i]), int(node.head[i]) if rotation else -1)]
+            else:
+                succ = _successors(table, slots[i], nb, int(node.pos[i]), int(node.head[i]), rotation, rng)
+            for v, h in succ:
                 node.tree.append(_Constraint(c, i, v, h, c.depth + 1))
         fixed = np.full(n, -1, dtype=np.int64)
         fixed_head = np.full(n, -1, dtype=np.int64)
+        if parked is not None and node is root:
+            fixed[parked] = node.pos[parked]
+            fixed_head[parked] = node.head[parked] if rotation else -1
         k = c
         while k.depth > 0:
             fixed[k.agent] = k.node
@@ -201,6 +210,9 @@ class LaCAMPlanner(LifelongPriorities):
     """
 
     name = "lacam"
+    takes_parked = True
+    """`step` takes ``parked`` (`qlmujoco.mapf.pibt.PIBTPlanner.takes_parked`): held in place in
+    the step planned, free in the later steps of the search."""
 
     def __init__(self, follow: str = "any", time_fraction: float = 0.8, cache_bytes: int = 256 * 2**20) -> None:
         self._follow = check_follow(follow)
@@ -216,9 +228,10 @@ class LaCAMPlanner(LifelongPriorities):
         self.last_status = ""
         self.last_nodes = 0
 
-    def step(self, positions, headings, goals, time_limit_s: float = 1.0):
+    def step(self, positions, headings, goals, time_limit_s: float = 1.0, parked=None):
         """Next positions (int32 (n,)) and headings (int8 (n,), None for grid4), within
-        ``time_limit_s`` (PlanningTimeout if not even PIBT's step fits)."""
+        ``time_limit_s`` (PlanningTimeout if not even PIBT's step fits); ``parked`` (bool (n,),
+        optional): robots that stay this step (`takes_parked`)."""
         started = time.perf_counter()
         if self.graph is None:
             raise RuntimeError("call reset(graph, action_model, n_robots, seed) first")
@@ -229,8 +242,9 @@ class LaCAMPlanner(LifelongPriorities):
         table = table.reshape(table.shape[0], table.shape[1], -1)
         head = hd if self.rotation else None
         deadline = started + self.time_fraction * time_limit_s
+        hold = None if parked is None else np.asarray(parked, dtype=bool)
         result = search(self.graph, table, slots, pos, head, gl, _needs(gl), priority, self._follow, self.rng,
-                        deadline, self._occupied, self._reserved)
+                        deadline, self._occupied, self._reserved, hold)
         self.last_nodes = result.nodes
         if result.status == "solved" and len(result.plan) > 1:
             self.last_status = "solved"

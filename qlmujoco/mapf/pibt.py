@@ -360,6 +360,9 @@ class PIBTPlanner(LifelongPriorities):
     """
 
     name = "pibt"
+    takes_parked = True
+    """`step` takes ``parked``: robots that must stay this step (a lift's queue or car,
+    `qlmujoco.warehouse.lifts`), fixed in place before anyone plans, so no one pushes them."""
 
     def __init__(self, follow: str = "any", tiebreak: str = "seeded", candidate_rank=None,
                  cache_bytes: int = 256 * 2**20) -> None:
@@ -377,9 +380,10 @@ class PIBTPlanner(LifelongPriorities):
         self.cache_bytes = cache_bytes
         self.graph: Graph | None = None
 
-    def step(self, positions, headings, goals, time_limit_s: float = 1.0):
+    def step(self, positions, headings, goals, time_limit_s: float = 1.0, parked=None):
         """Next positions (int32 (n,)) and headings (int8 (n,), None for grid4). PIBT is one
-        pass, so it does not watch ``time_limit_s`` (a step takes milliseconds)."""
+        pass, so it does not watch ``time_limit_s`` (a step takes milliseconds). ``parked``
+        (bool (n,), optional): robots that stay this step (`takes_parked`)."""
         if self.graph is None:
             raise RuntimeError("call reset(graph, action_model, n_robots, seed) first")
         pos, gl, hd = check_robots(self.graph, positions, goals, headings, self.rotation, self.n_robots)
@@ -395,8 +399,10 @@ class PIBTPlanner(LifelongPriorities):
         next_pos = np.empty(self.n_robots, dtype=np.int32)
         next_head = np.empty(self.n_robots, dtype=np.int64)
         none = np.full(self.n_robots, -1, dtype=np.int64)
+        fixed = none if parked is None else np.where(np.asarray(parked, dtype=bool), pos, -1)
+        fixed_head = none if parked is None or not self.rotation else np.where(fixed >= 0, hd, -1)
         _pibt_step(table, slots, self.graph.neighbors, pos, hd, self.rotation, order, noise, self._follow,
-                   self._occupied, self._reserved, none, none, next_pos, next_head)
+                   self._occupied, self._reserved, fixed, fixed_head, next_pos, next_head)
         return next_pos, (next_head.astype(np.int8) if self.rotation else None)
 
 

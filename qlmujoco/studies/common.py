@@ -208,3 +208,41 @@ def study_weights(preset: str, args: argparse.Namespace):
 
     return replace(RewardWeights.preset(preset), diagonal=-args.diagonal_penalty) if args.diagonal_penalty \
         else RewardWeights.preset(preset)
+
+
+def add_lift_options(ap: argparse.ArgumentParser, covers: str) -> None:
+    """``--lifts teleport|resource`` and the lift times and capacity (`qlmujoco.fleet.lifts.LiftTimes`);
+    ``covers`` says in the help which methods the lift cars serve."""
+    from qlmujoco.fleet import lifts
+
+    group = ap.add_argument_group("lifts (section 4.3; qlmujoco.fleet.lifts)")
+    group.add_argument("--lifts", choices=lifts.LIFT_MODES, default="teleport",
+                       help="teleport: a channel ride is one move (Table 8, default); resource: each channel a lift "
+                            f"car with call, door and travel times, a capacity, a queue at each landing and no contact "
+                            f"inside the car ({covers})")
+    defaults = lifts.LiftTimes()
+    group.add_argument("--lift-capacity", type=count("--lift-capacity"), default=None,
+                       help=f"robots per car (--lifts resource; default {defaults.capacity})")
+    for name, what in (("call", "from dispatch to doors open"), ("door", "for a robot to enter or leave"),
+                       ("travel", "for one storey")):
+        group.add_argument(f"--lift-{name}-s", type=finite(f"--lift-{name}-s", 0, low_open=False), default=None,
+                           help=f"seconds {what} (--lifts resource; default {getattr(defaults, name + '_s'):g}, an "
+                                f"assumption: docs/open_questions.md; grid step {lifts.STEP_S:g} s)")
+
+
+def lift_times(ap: argparse.ArgumentParser, args: argparse.Namespace):
+    """The `qlmujoco.fleet.lifts.LiftTimes` of ``--lifts resource`` (None for teleport); a lift
+    option given with ``--lifts teleport`` is refused in one line."""
+    from qlmujoco.fleet import lifts
+
+    given = [f"--lift-{k.replace('_', '-')}" for k in ("capacity", "call_s", "door_s", "travel_s")
+             if getattr(args, f"lift_{k}") is not None]
+    if args.lifts == "teleport":
+        if given:
+            ap.error(f"{given[0]} applies to --lifts resource only (with --lifts teleport a ride is one move)")
+        return None
+    d = lifts.LiftTimes()
+    return lifts.LiftTimes(call_s=d.call_s if args.lift_call_s is None else args.lift_call_s,
+                           door_s=d.door_s if args.lift_door_s is None else args.lift_door_s,
+                           travel_s=d.travel_s if args.lift_travel_s is None else args.lift_travel_s,
+                           capacity=d.capacity if args.lift_capacity is None else args.lift_capacity)

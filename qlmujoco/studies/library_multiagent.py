@@ -52,7 +52,8 @@ import time
 from pathlib import Path as FilePath
 
 from . import commands
-from .common import OneLineParser, moves_type, add_run_options, check_run_options, count, describe_load, finite, study_run
+from .common import (OneLineParser, add_lift_options, add_run_options, check_run_options, count, describe_load, finite,
+                     lift_times, moves_type, study_run)
 from .library_multiagent_jobs import ProgressBar, job, job_key, job_list, train_config
 from .library_multiagent_methods import (DEFAULT_CBS_BUDGET, FLEET_SIZES, MIN_SUCCESSFUL_RUNS, STORE,  # noqa: F401
                                          TABLE_8, TABLE_8_QL)  # TABLE_8, TABLE_8_QL: report reads them here
@@ -62,7 +63,7 @@ from .library_multiagent_records import build_records, published_efficiency  # n
 from .library_multiagent_tables import (table_6, table_7, table_8, table_cbs_budgets, table_certificate, table_common,
                                         table_livelocks, table_plain_curve, table_pooled, table_seeds)
 from qlmujoco.cli import RunFiles, say
-from qlmujoco.fleet import allocation, lifts, tasks, train
+from qlmujoco.fleet import allocation, tasks, train
 from qlmujoco.fleet.curriculum import CURRICULA
 from qlmujoco.fleet.lifelong import LIFELONG
 from qlmujoco.fleet.layout import load_library
@@ -117,19 +118,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help="who takes which book: the fixed queue (default, robot i takes book i) or an auction at "
                          "time 0, the lowest estimated cost (moves to the bay plus bay to delivery point) taking "
                          "each book in turn (qlmujoco.fleet.allocation)")
-    lift = ap.add_argument_group("lifts (section 4.3; qlmujoco.fleet.lifts.LIFT_RULES)")
-    lift.add_argument("--lifts", choices=lifts.LIFT_MODES, default="teleport",
-                      help="teleport: a channel ride is one move (Table 8, default); resource: each channel a lift "
-                           "car with call, door and travel times, a capacity, a queue at each landing and no contact "
-                           "inside the car (the learned fleets only; pass --no-centralized)")
-    defaults = lifts.LiftTimes()
-    lift.add_argument("--lift-capacity", type=count("--lift-capacity"), default=None,
-                      help=f"robots per car (--lifts resource; default {defaults.capacity})")
-    for name, what in (("call", "from dispatch to doors open"), ("door", "for a robot to enter or leave"),
-                       ("travel", "for one storey")):
-        lift.add_argument(f"--lift-{name}-s", type=finite(f"--lift-{name}-s", 0, low_open=False), default=None,
-                          help=f"seconds {what} (--lifts resource; default {getattr(defaults, name + '_s'):g}, an "
-                               f"assumption: docs/open_questions.md; grid step {lifts.STEP_S:g} s)")
+    add_lift_options(ap, "the learned fleets only; pass --no-centralized; qlmujoco.fleet.lifts.LIFT_RULES")
     dep = ap.add_argument_group("departures from the authors' code (train.RULES, rules.RULES; README)")
     dep.add_argument("--stage4-books", choices=("table5", "authors"), default="table5",
                      help="books per stage-4 level: Table 5's 3/4/5 (default) or the authors' code's 4/6/8")
@@ -196,24 +185,14 @@ def parse_args(argv=None) -> argparse.Namespace:
 def check_lifts(ap, args) -> None:
     """``args.lift_times`` (`lifts.LiftTimes`, None for teleport); a lift option with ``--lifts
     teleport``, or ``--lifts resource`` with a method it does not cover, is refused in one line."""
-    given = [f"--lift-{k.replace('_', '-')}" for k in ("capacity", "call_s", "door_s", "travel_s")
-             if getattr(args, f"lift_{k}") is not None]
-    args.lift_times = None
-    if args.lifts == "teleport":
-        if given:
-            ap.error(f"{given[0]} applies to --lifts resource only (with --lifts teleport a ride is one move)")
+    args.lift_times = lift_times(ap, args)
+    if args.lift_times is None:
         return
     if not args.no_centralized:
-        ap.error("--lifts resource covers the learned fleets only (the centralized and lifelong planners plan a ride "
-                 "as one move): pass --no-centralized")
+        ap.error("--lifts resource covers the learned fleets only (the centralized planners' lifts are the warehouse "
+                 "study's: warehouse_study --problem library --lifts resource): pass --no-centralized")
     if args.livelock_rule != "none":
         ap.error("--lifts resource: the livelock escape rule is not built for lifts (pass --livelock-rule none)")
-    d = lifts.LiftTimes()
-    args.lift_times = lifts.LiftTimes(
-        call_s=d.call_s if args.lift_call_s is None else args.lift_call_s,
-        door_s=d.door_s if args.lift_door_s is None else args.lift_door_s,
-        travel_s=d.travel_s if args.lift_travel_s is None else args.lift_travel_s,
-        capacity=d.capacity if args.lift_capacity is None else args.lift_capacity)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -3,6 +3,7 @@
     python -m experiments.warehouse_study [--problem FILE.json|NAME] [--robots N ...] [--methods M ...]
         [--steps T] [--seeds S] [--quick] [--jobs N] [--resume] [--backend ray]
         [--simulate [--sim-robots N] [--sim-steps T] [--sim-schedule adg|clock] [--video FILE.mp4]]
+        [--lifts teleport|resource [--lift-capacity K] [--lift-call-s S] [--lift-door-s S] [--lift-travel-s S]]
 
 Dissertation section 4.3 discusses where adding robots stops adding work. This study measures it
 the way fleet operators do: a lifelong task stream (`qlmujoco.warehouse.lifelong`: tasks revealed
@@ -21,6 +22,10 @@ robots per method, the upper bound drawn), ``plan_time.png`` (planning time per 
 robots, log axes), ``congestion.png`` (visits per cell of the largest run of the first method).
 With ``--simulate``, one more run per method is driven by Pioneers in MuJoCo through an action
 dependency graph (`qlmujoco.studies.warehouse_sim`): ``sim.json`` and ``sim_records`` in the summary.
+On the two-floor library (``--problem library``) ``--lifts resource`` makes each access channel a
+lift car (`qlmujoco.warehouse.lifts.LIFT_RULES`; ``teleport``, a ride in one move, is the default);
+its records carry ``lifts``, ``lift_times`` and the lift counts (rides, steps per ride, robot-steps
+queued and in a car, moves stopped behind a parked robot).
 """
 
 from __future__ import annotations
@@ -37,8 +42,8 @@ import numpy as np
 
 from . import commands
 from .warehouse_sim import add_sim_options, check_sim_options, format_sim_table, run_simulations
-from .common import OneLineParser, add_run_options, check_run_options, count, finite, load_average, pyplot, save_figure, \
-    study_run
+from .common import OneLineParser, add_lift_options, add_run_options, check_run_options, count, finite, lift_times, \
+    load_average, pyplot, save_figure, study_run
 from qlmujoco.intervals import t_interval, wilson_interval
 
 DEFAULT_ROBOTS = (10, 50, 100, 200, 400)
@@ -84,6 +89,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     add_run_options(ap, "keep the runs in OUT/runs.jsonl, run the others")
     ap.add_argument("--out", type=FilePath, default=FilePath("results") / STUDY, help="output folder")
     add_sim_options(ap)
+    add_lift_options(ap, "the two-floor library only, --problem library; methods pibt, lacam, prioritized, cbs; "
+                         "qlmujoco.warehouse.lifts.LIFT_RULES")
     args = ap.parse_args(argv)
     check_run_options(ap, args)
     _check_inputs(ap, args)
@@ -130,7 +137,27 @@ def _check_inputs(ap, args) -> None:
                      f"{problem.action_model})")
     _check_reachable(ap, problem, max(args.robots))
     _check_learned(ap, args, problem)
+    _check_lifts(ap, args, problem)
     args.problem_obj = problem
+
+
+def _check_lifts(ap, args, problem) -> None:
+    """``args.lift_times`` (None for teleport): lifts only where the problem has them, for the
+    planners that plan on the graph with seats (`qlmujoco.warehouse.lifts`)."""
+    from qlmujoco.warehouse.planners import LEARNED
+
+    args.lift_times = lift_times(ap, args)
+    if args.lift_times is None:
+        return
+    if not problem.extra.get("channels"):
+        ap.error(f"--lifts resource: --problem {problem.name} has no lifts (only the two-floor library, --problem "
+                 f"library, has access channels)")
+    learned = [m for m in args.methods if m in LEARNED]
+    if learned:
+        ap.error(f"--lifts resource: --methods {learned[0]}: a learned table is trained without the lift cars (the "
+                 f"learned fleet with lifts: library_multiagent --lifts resource)")
+    if args.simulate:
+        ap.error("--lifts resource: the MuJoCo window (--simulate) drives no lift cars")
 
 
 def _check_reachable(ap, problem, robots: int) -> None:
@@ -204,8 +231,9 @@ def run_tasks(args) -> list[dict]:
     from qlmujoco.warehouse.planners import LEARNED
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
+    lifts = None if args.lift_times is None else args.lift_times.to_dict()
     tasks = [{"problem": args.problem, "method": m, "robots": n, "seed": s, "steps": args.steps,
-              "time_limit_s": args.time_limit, "action_model": args.model}
+              "time_limit_s": args.time_limit, "action_model": args.model, "lift_times": lifts}
              for m in args.methods for n in args.robots for s in seeds]
     for t in tasks:
         if t["method"] in LEARNED:
@@ -267,17 +295,20 @@ def _warm_up(problem, method: str, model: str, options: dict, seed: int) -> None
 
 def measure_run(task: dict) -> dict:
     """One lifelong run: its record (`RECORD_FIELDS` and more). Runs in a worker."""
+    from qlmujoco.fleet.lifts import LiftTimes
     from qlmujoco.warehouse.lifelong import run_lifelong
     from qlmujoco.warehouse.planners import make_planner
     from qlmujoco.warehouse.problems import load_problem
 
     problem = load_problem(task["problem"])
+    lifts = None if task.get("lift_times") is None else LiftTimes(**task["lift_times"])
     options = planner_options(task, problem)
     _warm_up(problem, task["method"], task["action_model"], options, task["seed"])
     t0 = time.perf_counter()
     planner = make_planner(task["method"], **options)
     result = run_lifelong(problem, planner, robots=task["robots"], steps=task["steps"],
-                          seed=task["seed"], time_limit_s=task["time_limit_s"], action_model=task["action_model"])
+                          seed=task["seed"], time_limit_s=task["time_limit_s"], action_model=task["action_model"],
+                          lifts=lifts)
     rec = result.record()
     if hasattr(planner, "training_record"):
         rec.update(planner.training_record())
@@ -329,6 +360,11 @@ def aggregate(records: list[dict]) -> list[dict]:
                     "plan_ms_p99": mean_interval([r["plan_ms_p99"] for r in rs]),
                     "waits_per_task": mean_interval([r["waits_per_task"] for r in valid]),
                     "timeouts": sum(r["timeouts"] for r in rs), "livelocks": sum(r["livelocks"] for r in rs)})
+        if "lift_rides" in rs[0]:
+            out[-1].update(lift_rides=mean_interval([r["lift_rides"] for r in rs]),
+                           lift_ride_steps_mean=mean_interval([r["lift_ride_steps_mean"] for r in rs]),
+                           lift_queue_share=mean_interval([r["lift_queue_steps"] / (r["robots"] * r["steps"]) for r in rs]),
+                           lift_stops=mean_interval([r["lift_stops"] for r in rs]))
         if "training_seconds" in rs[0]:
             out[-1].update(stalls=mean_interval([r.get("stalls") for r in rs]),
                            handoff_share=mean_interval([r.get("handoff_steps", 0) / r["steps"] for r in rs]),
@@ -355,6 +391,19 @@ def format_learned(aggregates: list[dict], baseline: str = "pibt") -> str:
                      f"{f(a['stalls']['mean'], 0)} | {a['livelocks']} | {f(a['handoff_share']['mean'])} | "
                      f"{f(a['training_seconds']['mean'], 1)} | "
                      f"{a['n_states']} | {a['table_bytes'] / 1e6:.2f} | {a['n_free']} |")
+    return "\n".join(lines)
+
+
+def format_lifts(aggregates: list[dict]) -> str:
+    """The lift counts per method and fleet size (``--lifts resource``)."""
+    lines = ["| method | robots | rides per run | steps per ride | share of robot-steps queued | moves stopped per run |",
+             "|" + " --- |" * 6]
+    for a in aggregates:
+        if "lift_rides" in a:
+            ride = a["lift_ride_steps_mean"]["mean"]
+            lines.append(f"| {a['method']} | {a['robots']} | {a['lift_rides']['mean']:.1f} | "
+                         f"{'-' if ride is None else f'{ride:.2f}'} | {a['lift_queue_share']['mean']:.3f} | "
+                         f"{a['lift_stops']['mean']:.1f} |")
     return "\n".join(lines)
 
 
@@ -476,8 +525,9 @@ def run_study(args, files, t_start: float) -> dict:
     code = _code_hash()
     keys = [task_key(t, code) for t in tasks]
     problem = args.problem_obj
-    say(f"{len(tasks)} runs on {problem.describe()}, {args.model} moves, {args.steps} steps, on {args.backend} with "
-        f"{args.jobs or os.cpu_count()} workers")
+    lift_text = "" if args.lift_times is None else f", lifts as resources {args.lift_times.to_dict()}"
+    say(f"{len(tasks)} runs on {problem.describe()}, {args.model} moves{lift_text}, {args.steps} steps, on {args.backend} "
+        f"with {args.jobs or os.cpu_count()} workers")
     train_tables(args, say)
     records = compute(keys, tasks, measure_run, out / "runs.jsonl", resume=args.resume, required=RECORD_FIELDS,
                       backend=args.backend, jobs=args.jobs, address=args.address,
@@ -489,7 +539,8 @@ def run_study(args, files, t_start: float) -> dict:
     meta = {"study": STUDY, "problem": problem.name, "problem_source": problem.source, "format": problem.format,
             "assignment": problem.assignment, "reveal": problem.reveal, "action_model": args.model,
             "methods": list(args.methods), "robots": list(args.robots), "steps": args.steps, "seeds": args.seeds,
-            "first_seed": args.first_seed, "time_limit_s": args.time_limit, "quick": args.quick,
+            "first_seed": args.first_seed, "time_limit_s": args.time_limit, "quick": args.quick, "lifts": args.lifts,
+            "lift_times": None if args.lift_times is None else args.lift_times.to_dict(),
             "bound_rule": records[0]["bound_rule"] if records else None, "saturation_gain": SATURATION_GAIN,
             "backend": args.backend, "jobs": args.jobs or os.cpu_count(), "resumed": args.resume,
             "qlmujoco": __version__, "cpu_count": os.cpu_count(), "load_average_start": load_start,
@@ -518,6 +569,9 @@ def run_study(args, files, t_start: float) -> dict:
     print("\n" + format_table(aggregates))
     if any("training_seconds" in a for a in aggregates):
         print("\n" + format_learned(aggregates))
+    if any("lift_rides" in a for a in aggregates):
+        print("\nLifts (" + ", ".join(f"{k} {v:g}" for k, v in args.lift_times.to_dict().items()) + "):\n"
+              + format_lifts(aggregates))
     if summary.get("sim_records"):
         print("\nMuJoCo window:\n" + format_sim_table(summary["sim_records"]))
     print(f"\n{len(records)} runs; total time {meta['run_time_s']:.0f} s (load average {load_start} at the start, "

@@ -15,9 +15,18 @@ Each step t = 0 .. T - 1 (the League of Robot Runners' loop, ``BaseSystem::simul
 Measured: tasks finished, throughput (tasks per step), the upper bound (`qlmujoco.warehouse.bound`),
 planning time per step (median and 99th percentile, ms), timeouts, waits per task (robot-steps in
 which a robot holding a task neither moved nor turned, over tasks finished), and livelocks: a joint
-state (every robot's node and heading) that repeats with no task finished in between, counted
-once per stretch between two finishes (the joint states are hashed; the set is cleared at every
-finish; a step that timed out is not counted). ``visits`` counts robot-steps per node (the congestion heat map).
+state (every robot's node and heading, and with lifts the cars' state) that repeats with no
+errand finished in between (an errand changes a robot's goal, so the state after it is a new
+one: a robot that fetches and comes back the way it went is not in a livelock), counted once per
+stretch between two finished errands (the joint states are hashed; the set is cleared at every
+finished errand; a step that timed out is not counted). ``visits`` counts robot-steps per node (the congestion heat map).
+
+Lifts: on the two-floor library a ride is one move; with ``lifts`` (a `qlmujoco.fleet.lifts.LiftTimes`)
+each access channel is a lift car instead, under `qlmujoco.warehouse.lifts.LIFT_RULES` (calls,
+parking, events after the moves, the blackout). The planned step is validated as it is planned,
+and the step made of it (parked robots and the robots behind them kept in place) again. Waits
+then leave out the robot-steps spent queued or in a car, which ``lift_queue_steps`` and
+``lift_car_steps`` count.
 """
 
 from __future__ import annotations
@@ -71,6 +80,7 @@ class LifelongResult:
     headings: np.ndarray | None = None
     tasks_done: np.ndarray | None = None
     goals: np.ndarray | None = None
+    lifts: dict | None = None
 
     @property
     def throughput(self) -> float:
@@ -90,7 +100,7 @@ class LifelongResult:
                 "plan_ms_median": float(np.median(ms)) if ms.size else None,
                 "plan_ms_p99": float(np.percentile(ms, 99)) if ms.size else None,
                 "timeouts": self.timeouts, "waits_per_task": None if math.isnan(self.waits_per_task) else self.waits_per_task,
-                "livelocks": self.livelocks, "valid": self.valid,
+                "livelocks": self.livelocks, "valid": self.valid, **(self.lifts or {}),
                 "violations": [dict(kind=v.kind, step=v.step, robots=list(v.robots), detail=v.detail)
                                for v in self.violations]}
 
@@ -207,7 +217,7 @@ def _state_key(pos: np.ndarray, head) -> int:
 
 def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: int = DEFAULT_STEPS, seed: int = 0,
                  time_limit_s: float = DEFAULT_TIME_LIMIT_S, action_model: str | None = None,
-                 bound: bool = True, clock=time.perf_counter, record: bool = False) -> LifelongResult:
+                 bound: bool = True, clock=time.perf_counter, record: bool = False, lifts=None) -> LifelongResult:
     """One lifelong run of ``planner`` (the MAPF helpers' convention: ``reset``, ``step``, ``name``).
 
     Args:
@@ -224,29 +234,40 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
             None for grid4) and ``tasks_done`` int64 (steps_run + 1, n) (tasks each robot has
             finished by each time), ``goals`` int32 (steps_run, n) (each robot's goal in each step);
             without it they are None. The record is the same either way.
+        lifts: None (a channel ride is one move) or a `qlmujoco.fleet.lifts.LiftTimes`: the
+            library's channels as lift cars (`qlmujoco.warehouse.lifts`; grid4 only; robots in a
+            car stand on its seat nodes, numbered from the problem's node count).
     """
     n = problem.team_size if robots is None else robots
     model = action_model or problem.action_model
-    graph = problem.graph()
+    base = problem.graph()
     pos = problem.robots(n).astype(np.int32)
+    bank = _lift_bank(problem, lifts, n, model)
+    graph = base if bank is None else bank.graph
     head = np.zeros(n, dtype=np.int8) if model == "rotation" else None
-    tasks = TaskState(problem, graph, n)
+    tasks = TaskState(problem, base, n)
     planner.reset(graph, model, n, seed)
+    parked_option = bank is not None and getattr(planner, "takes_parked", False)
     plan_ms, violations, finished_at = [], (), []
-    visits = np.zeros(graph.n_nodes, dtype=np.int64)
+    visits = np.zeros(base.n_nodes, dtype=np.int64)
     timeouts = waits = livelocks = errands = done = 0
     seen = {_state_key(pos, head)}
     trace = ([pos.copy()], [None if head is None else head.copy()], [tasks.tasks_by_robot.copy()], []) if record else None
     valid, in_livelock, steps_run, ended_early = True, False, 0, False
     for t in range(steps):
-        tasks.refill(pos)
+        seen_pos = pos if bank is None else bank.task_positions(pos)
+        tasks.refill(seen_pos)
         if tasks.exhausted():
             ended_early = True
             break
-        goals = tasks.goals(pos)
+        goals = tasks.goals(seen_pos)
+        if bank is not None:
+            bank.call(pos, goals, t)
+        asked = goals if bank is None else bank.planner_goals(pos, goals)
+        extra = {"parked": bank.parked()} if parked_option else {}
         start = clock()
         try:
-            nxt, nhead = planner.step(pos.copy(), None if head is None else head.copy(), goals, time_limit_s)
+            nxt, nhead = planner.step(pos.copy(), None if head is None else head.copy(), asked, time_limit_s, **extra)
             late = clock() - start > time_limit_s
         except PlanningTimeout:
             late = True
@@ -257,14 +278,20 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         nxt = np.asarray(nxt, dtype=np.int32)
         nhead = None if head is None else np.asarray(nhead, dtype=np.int8)
         found = check_transition(graph, model, pos, head, nxt, nhead, step=t, follow=problem.follow)
+        if bank is not None and not found:
+            parked = bank.parked()
+            nxt = bank.execute(pos, nxt, t)
+            found = check_transition(graph, model, pos, head, nxt, nhead, step=t, follow=problem.follow)
         if found:
             valid, violations = False, tuple(found[:MAX_VIOLATIONS_KEPT])
             break
-        busy = tasks.busy()
+        busy = tasks.busy() if bank is None else tasks.busy() & ~parked & ~bank.parked()
         still = (nxt == pos) if head is None else (nxt == pos) & (nhead == head)
         waits += int((still & busy).sum())
         pos, head = nxt, nhead
-        np.add.at(visits, pos, 1)
+        if bank is not None:
+            bank.events(pos, t)
+        np.add.at(visits, pos[pos < base.n_nodes], 1)
         e, k = tasks.arrive(pos)
         errands += e
         done += k
@@ -273,23 +300,45 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         if trace:
             for kept, now in zip(trace, (pos, head, tasks.tasks_by_robot, goals)):
                 kept.append(None if now is None else now.copy())
-        if k:
+        if e:  # an errand changes a goal: the joint state then is a new one
             seen.clear()
             in_livelock = False
-        key = _state_key(pos, head)
+        key = _state_key(pos, head) if bank is None else hash((_state_key(pos, head), bank.state(t)))
         if key in seen and not late:  # a timed-out step repeats the state by the rule, not by the planner
             if not in_livelock:
                 livelocks += 1
                 in_livelock = True
         else:
             seen.add(key)
-    ub, rule = upper_bound(problem, graph, problem.robots(n), steps, model) if bound else (-1, "not computed")
+    ub, rule = upper_bound(problem, base if bank is None else bank.bound_graph(), problem.robots(n), steps, model) \
+        if bound else (-1, "not computed")
+    if bank is not None and bound:
+        rule += "; each ride at its least time (qlmujoco.warehouse.lifts.bound_graph)"
     return LifelongResult(problem=problem.name, action_model=model, method=getattr(planner, "name", "?"), robots=n,
                           seed=seed, steps=steps, steps_run=steps_run, tasks_finished=done, errands_finished=errands,
                           upper_bound=ub, bound_rule=rule, plan_ms=np.array(plan_ms), timeouts=timeouts, waits=waits,
                           livelocks=livelocks, valid=valid, violations=violations, visits=visits,
                           ended_early=ended_early, finished_at=np.array(finished_at, dtype=np.int32),
-                          **(_trace_fields(trace) if trace else {}))
+                          lifts=_lift_fields(problem, bank), **(_trace_fields(trace) if trace else {}))
+
+
+def _lift_bank(problem: Problem, lifts, n: int, model: str):
+    """The run's `qlmujoco.warehouse.lifts.LiftBank`, None without ``lifts``."""
+    if lifts is None:
+        return None
+    from .lifts import LiftBank
+
+    if model != "grid4":
+        raise ValueError(f"lifts: the lift cars need the grid4 model, not {model!r}")
+    return LiftBank(problem, lifts, n)
+
+
+def _lift_fields(problem: Problem, bank) -> dict | None:
+    """The record's lift fields: the bank's, ``lifts`` "teleport" on a problem with lifts run
+    without them, None (no field) on one without lifts."""
+    if bank is not None:
+        return bank.record()
+    return {"lifts": "teleport"} if problem.extra.get("channels") else None
 
 
 def _trace_fields(trace) -> dict:

@@ -8,7 +8,8 @@
 * ``library``: the two-floor library of chapter 3 (`qlmujoco.fleet.layout`, Figure 14) as a
   non-grid graph, its book stream made endless: task k is (service bay, delivery point), both
   drawn uniformly with seed 0 (10,000 tasks, cycled); pick-up then delivery, assigned nearest
-  first ("nearest", one task in the pool per robot), grid4 moves. Its starts: every free node in a
+  first ("nearest", one task in the pool per robot), grid4 moves; ``extra["channels"]`` holds each
+  channel's two landing nodes (the lifts of `qlmujoco.warehouse.lifts`). Its starts: every free node in a
   seeded random order (a robot's start is not a bay or a delivery point where others exist).
 * ``wh_RxC_sS`` (e.g. ``wh_30x30_s0``): a seeded warehouse of `qlmujoco.layouts.warehouse_layout`
   (R x C cells, seed S): tasks are (pick face, station), the pick face drawn uniformly from the
@@ -102,7 +103,8 @@ def library_problem(seed: int = 0, n_tasks: int = OUR_TASKS) -> Problem:
                    height=0, width=0, free=np.ones(lib.n_nodes, dtype=bool), letters=(), starts=starts,
                    team_size=min(16, lib.n_nodes), tasks=tasks, reveal=1.0, assignment="nearest",
                    action_model="grid4", follow="any", adjacency=adjacency,
-                   extra={"library": lib.name, "bays": bays.tolist(), "delivery": delivery.tolist()})
+                   extra={"library": lib.name, "bays": bays.tolist(), "delivery": delivery.tolist(),
+                          "channels": np.asarray(lib.channel_nodes).tolist()})
 
 
 def warehouse_problem(rows: int, cols: int, seed: int, n_tasks: int = OUR_TASKS) -> Problem:
