@@ -178,6 +178,19 @@ def test_library_with_lifts_runs_valid_and_records_its_lifts():
     assert "lifts" not in run_lifelong(load_problem("wh_12x12_s0"), PIBTPlanner(), robots=2, steps=5).record()
 
 
+def test_a_planner_that_does_not_know_the_lifts_is_kept_legal_by_the_stops():
+    # prioritized planning is not told who is parked (no takes_parked); it plans from the goals it is
+    # given, and whatever it plans for a parked robot, or into one's node, the simulator's stops
+    # undo (by hand: test_stopped_behind_a_parked_robot_by_hand); every step made is validated
+    from qlmujoco.warehouse.planners import make_planner
+
+    p = load_problem("library")
+    r = run_lifelong(p, make_planner("prioritized"), robots=6, steps=120, seed=0, lifts=LiftTimes(), time_limit_s=1e9)
+    rec = r.record()
+    assert not getattr(make_planner("prioritized"), "takes_parked", False)
+    assert r.valid and rec["lift_rides"] > 0 and r.tasks_finished > 0
+
+
 def test_lifts_on_a_problem_without_them_or_with_rotation_are_refused():
     with pytest.raises(ProblemError, match="--lifts resource: two_floors has no lifts"):
         run(two_floors([0], [5], extra_channels=False), 3)
