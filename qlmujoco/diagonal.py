@@ -78,46 +78,26 @@ def diagonal_near_obstacle(obstacles: np.ndarray, r: int, c: int, k: int) -> boo
 
 def forward_steps8(grid_map, weights):
     """Per (cell, heading) of the 8-move model, in dense order (cell-major, 8 headings): the
-    `mdp._ForwardSteps` fields, with ``fwd_reward`` (the forward move's reward before a target's)
-    and ``fwd_cost`` (its cost, ``-fwd_reward`` where not blocked) filled in."""
-    from .mdp import _ForwardSteps
+    `mdp._ForwardSteps` fields (`mdp._forward_steps` over the eight headings), with ``fwd_reward``
+    (the forward move's reward before a target's) and ``fwd_cost`` (its cost, ``-fwd_reward``
+    where not blocked) filled in."""
+    from dataclasses import replace
 
-    rows, cols, n_masks = grid_map.rows, grid_map.cols, 1 << grid_map.n_targets
-    obstacles = grid_map.obstacles
-    r, c, h = (a.reshape(-1) for a in np.meshgrid(np.arange(rows), np.arange(cols), np.arange(N_HEADINGS8),
-                                                 indexing="ij"))
-    target_bit = np.zeros((rows, cols), dtype=np.uint16)
-    for i, cell in enumerate(grid_map.targets):
-        target_bit[cell] = 1 << i
+    from .mdp import _forward_steps
+
+    steps = _forward_steps(grid_map, DROW8, DCOL8)
+    blocked = steps.blocked
+    cell, h = np.divmod(np.arange(steps.n_cell_headings), N_HEADINGS8)
+    r, c = np.divmod(cell, grid_map.cols)
     diagonal = h % 2 == 1
-    ra, ca = r + DROW8[h], c + DCOL8[h]
-    inside = (ra >= 0) & (ra < rows) & (ca >= 0) & (ca < cols)
-    rc, cc = np.clip(ra, 0, rows - 1), np.clip(ca, 0, cols - 1)
-    cut = obstacles[rc, c] | obstacles[r, cc]  # the two cells a diagonal cuts past
-    blocked = ~inside | obstacles[rc, cc] | (diagonal & cut)
-    ok = ~blocked
-    r2, c2 = np.where(blocked, r, ra), np.where(blocked, c, ca)
-    near = near_obstacle_cells(obstacles)
-    near_diag = diagonal & ok & (near[r, c] | near[r2, c2])
+    r2 = np.where(blocked, r, r + np.asarray(DROW8)[h])
+    c2 = np.where(blocked, c, c + np.asarray(DCOL8)[h])
+    near = near_obstacle_cells(grid_map.obstacles)
+    near_diag = diagonal & ~blocked & (near[r, c] | near[r2, c2])
     length = np.where(diagonal, SQRT2, 1.0)
     fwd_reward = np.where(blocked, weights.step + weights.collision,
                           weights.step * length + weights.diagonal * near_diag)
-
-    def base(r_, c_, h_):
-        return (((r_ * cols + c_) * N_HEADINGS8 + h_) * n_masks).astype(np.int32)
-
-    return _ForwardSteps(
-        n_cell_headings=r.size,
-        fwd_base=base(r2, c2, h),
-        fwd_bit=np.where(blocked, 0, target_bit[r2, c2]).astype(np.uint16),
-        blocked=blocked,
-        left_base=base(r, c, (h + 1) % N_HEADINGS8),
-        right_base=base(r, c, (h - 1) % N_HEADINGS8),
-        cell_bit=target_bit[r, c],
-        free=~obstacles[r, c],
-        fwd_reward=fwd_reward,
-        fwd_cost=np.where(blocked, np.inf, -fwd_reward),
-    )
+    return replace(steps, fwd_reward=fwd_reward, fwd_cost=np.where(blocked, np.inf, -fwd_reward))
 
 
 def path_diagonals(path, obstacles: np.ndarray) -> tuple[int, int]:

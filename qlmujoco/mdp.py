@@ -320,7 +320,7 @@ class _ForwardSteps:
     """Per (cell, heading), in dense order: what a forward move does, and the turn targets.
 
     Attributes:
-        n_cell_headings: rows * cols * 4.
+        n_cell_headings: rows * cols * headings.
         fwd_base: int32, dense index (visited set 0) of the pose after a forward move.
         fwd_bit: uint16, target bit of the cell a forward move enters (0 if none or blocked).
         blocked: bool, the forward move is blocked (obstacle or border).
@@ -343,27 +343,34 @@ class _ForwardSteps:
     fwd_cost: np.ndarray | None = None
 
 
-def _forward_steps(grid_map: GridMap) -> _ForwardSteps:
-    rows, cols, n_masks = grid_map.rows, grid_map.cols, 1 << grid_map.n_targets
-    r, c, h = (a.reshape(-1) for a in np.meshgrid(np.arange(rows), np.arange(cols), np.arange(N_HEADINGS), indexing="ij"))
+def _forward_steps(grid_map: GridMap, drow=HEADING_DROW, dcol=HEADING_DCOL) -> _ForwardSteps:
+    """`_ForwardSteps` for the headings whose cell steps are ``drow``, ``dcol`` (the 4-move model's
+    by default; `qlmujoco.diagonal` passes its eight): a heading with both steps non-zero is a
+    diagonal, blocked also when either cell it cuts past is an obstacle (no corner cutting)."""
+    rows, cols, n_masks, n_headings = grid_map.rows, grid_map.cols, 1 << grid_map.n_targets, len(drow)
+    obstacles = grid_map.obstacles
+    r, c, h = (a.reshape(-1) for a in np.meshgrid(np.arange(rows), np.arange(cols), np.arange(n_headings), indexing="ij"))
     target_bit = np.zeros((rows, cols), dtype=np.uint16)
     for i, cell in enumerate(grid_map.targets):
         target_bit[cell] = 1 << i
-    r2, c2 = r + np.asarray(HEADING_DROW)[h], c + np.asarray(HEADING_DCOL)[h]
+    dr, dc = np.asarray(drow)[h], np.asarray(dcol)[h]
+    r2, c2 = r + dr, c + dc
     inside = (r2 >= 0) & (r2 < rows) & (c2 >= 0) & (c2 < cols)
-    blocked = ~inside | grid_map.obstacles[np.clip(r2, 0, rows - 1), np.clip(c2, 0, cols - 1)]
+    rc, cc = np.clip(r2, 0, rows - 1), np.clip(c2, 0, cols - 1)
+    cut = (dr != 0) & (dc != 0) & (obstacles[rc, c] | obstacles[r, cc])
+    blocked = ~inside | obstacles[rc, cc] | cut
     r_fwd, c_fwd = np.where(blocked, r, r2), np.where(blocked, c, c2)
 
     def base(r_, c_, h_):
-        return (((r_ * cols + c_) * N_HEADINGS + h_) * n_masks).astype(np.int32)
+        return (((r_ * cols + c_) * n_headings + h_) * n_masks).astype(np.int32)
 
     return _ForwardSteps(
         n_cell_headings=r.size,
         fwd_base=base(r_fwd, c_fwd, h),
         fwd_bit=np.where(blocked, 0, target_bit[r_fwd, c_fwd]).astype(np.uint16),
         blocked=blocked,
-        left_base=base(r, c, (h + 1) % N_HEADINGS),
-        right_base=base(r, c, (h - 1) % N_HEADINGS),
+        left_base=base(r, c, (h + 1) % n_headings),
+        right_base=base(r, c, (h - 1) % n_headings),
         cell_bit=target_bit[r, c],
-        free=~grid_map.obstacles[r, c],
+        free=~obstacles[r, c],
     )
