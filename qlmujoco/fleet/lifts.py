@@ -189,6 +189,33 @@ class Car:
         return max(0.0, depart + self.times.travel_s + self.times.door_s - now)
 
 
+def lift_turn(car: Car, robot: int, where: tuple, now: float, holder_of, where_of) -> tuple[str, int, int | None]:
+    """One turn of ``robot``, queued for or riding in ``car`` (``where``: ("queue", lift, floor) or
+    ("car", lift)), at ``now`` (s), by rules 2, 3 and 5 of `LIFT_RULES`: board when the car allows,
+    leave when the car allows and the exit landing is free, or swap with the first robot queued on
+    that landing for the same car. ``holder_of(node)`` is the robot on a node (None if none),
+    ``where_of`` each robot's ``where``. Updates the car only. Returns (action, exit landing, the
+    robot that boards in a swap), action one of "wait", "board", "leave", "swap"."""
+    car.advance(now)
+    if where[0] == "queue":
+        if not car.can_board(robot, where[2], now):
+            return "wait", -1, None
+        car.board(robot, where[2], now)
+        return "board", -1, None
+    if not car.can_leave(robot, now):
+        return "wait", -1, None
+    exit_node = car.landings[car.floor]
+    j = holder_of(exit_node)
+    if j is not None and where_of[j] == ("queue", where[1], car.floor) and car.queues[car.floor][:1] == [j]:
+        car.leave(robot, now)
+        car.board(j, car.floor, now)
+        return "swap", exit_node, j
+    if j is not None:
+        return "wait", exit_node, None
+    car.leave(robot, now)
+    return "leave", exit_node, None
+
+
 @dataclass(frozen=True, eq=False)
 class LiftRun:
     """A run with lifts: ``run`` (`executor.FleetRun`; a robot in a car has node -1 in
@@ -291,27 +318,16 @@ class _Fleet:
             if w is None:
                 return False
             car = self.cars[w[1]]
-            car.advance(now)
-            if w[0] == "queue":
-                if not car.can_board(i, w[2], now):
-                    return False
-                car.board(i, w[2], now)
+            action, exit_node, j = lift_turn(car, i, w, now, lambda v: occ[v] if occ[v] >= 0 else None, self.where)
+            if action == "wait":
+                return False
+            if action == "board":
                 occ[self.pos[i]] = -1
                 self.where[i] = ("car", w[1])
                 continue
-            if not car.can_leave(i, now):
-                return False
-            exit_node = car.landings[car.floor]
-            j = occ[exit_node]
-            if j >= 0 and self.where[j] == ("queue", w[1], car.floor) and car.queues[car.floor][:1] == [j]:
-                car.leave(i, now)
-                car.board(j, car.floor, now)  # the swap of rule 5
+            if action == "swap":  # rule 5: j boards as i leaves
                 self.where[j] = ("car", w[1])
                 occ[exit_node] = -1
-            elif j >= 0:
-                return False
-            else:
-                car.leave(i, now)
             occ[exit_node] = i
             self.pos[i] = exit_node
             self.where[i] = None

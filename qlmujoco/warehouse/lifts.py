@@ -51,7 +51,7 @@ import math
 
 import numpy as np
 
-from ..fleet.lifts import Car, LiftTimes
+from ..fleet.lifts import Car, LiftTimes, lift_turn
 from .problem import Problem, ProblemError
 
 LIFT_RULES = __doc__[__doc__.index("1. Seats") : __doc__.index("Not covered")]
@@ -195,30 +195,20 @@ class LiftBank:
         if w is None:
             return False
         car = self.cars[w[1]]
-        car.advance(now)
-        if w[0] == "queue":
-            if not car.can_board(i, w[2], now):
-                return False
-            car.board(i, w[2], now)
+        action, exit_node, j = lift_turn(car, i, w, now, occupant.get, self.where)
+        if action == "wait":
+            return False
+        if action == "board":
             self._move(i, self._free_seat(w[1], pos), pos, occupant)
             self.where[i] = ("car", w[1])
             return True
-        if not car.can_leave(i, now):
-            return False
-        exit_node = car.landings[car.floor]
-        j = occupant.get(exit_node)
-        if j is not None and self.where[j] == ("queue", w[1], car.floor) and car.queues[car.floor][:1] == [j]:
+        if action == "swap":  # j boards as i leaves
             seat = int(pos[i])
-            car.leave(i, now)
-            car.board(j, car.floor, now)  # the swap: j boards as i leaves
             del occupant[seat]
             pos[i], pos[j] = exit_node, seat
             occupant[exit_node], occupant[seat] = i, j
             self.where[j] = ("car", w[1])
-        elif j is not None:
-            return False
         else:
-            car.leave(i, now)
             self._move(i, exit_node, pos, occupant)
         self.where[i] = None
         self.rides += 1
