@@ -2,9 +2,10 @@
 environment either work or raise a clean Python error. Run in a subprocess, so that a segfault in
 compiled code (exit -11 / 139) fails the test instead of killing pytest."""
 
-import json
 import subprocess
 import sys
+
+from driver_helpers import run_driver
 
 # map text -> what must happen: "ok" (every step runs) or the start of the clean error's message.
 CASES = {
@@ -88,25 +89,11 @@ def guards():
         except ValueError as exc:
             out[name] = "ValueError"
     return out
-
-out = {"guards": guards()}
-for text in json.loads(sys.argv[1]):
-    print("running", repr(text), flush=True)
-    out[text] = run(text)
-print(json.dumps(out))
 """
 
 
 def test_degenerate_maps_train_and_plan_without_crashing():
-    proc = subprocess.run(
-        [sys.executable, "-c", DRIVER, json.dumps(list(CASES))], capture_output=True, text=True, timeout=300
-    )
-    assert proc.returncode == 0, (
-        f"exit {proc.returncode} (a negative code is a signal: -11 is a segfault)\n"
-        f"last map started: {proc.stdout.splitlines()[-1:]}\nstderr tail:\n{proc.stderr[-2000:]}"
-    )
-    outcome = json.loads(proc.stdout.splitlines()[-1])
-    guards = outcome.pop("guards")
+    outcome, guards = run_driver(DRIVER, CASES, 300, "map")
     assert guards == {name: "ValueError" for name in guards}
     for text, expected in CASES.items():
         got = outcome[text]

@@ -10,6 +10,7 @@ from qlmujoco.fleet.executor import _arrays
 from qlmujoco.fleet.layout import N_ACTIONS, WAIT, parse_library
 from qlmujoco.fleet.rules import Rewards, n_states
 from qlmujoco.fleet.tasks import CARRY, RETURN, TO_BAY
+from fleet_helpers import goal_nodes, python_rollout
 
 SMALL = (Path(__file__).parent / "data" / "fleet_small.txt").read_text(encoding="utf-8")
 """Two 3 x 3 floors: one bay, delivery points a (floor 0) and b (floor 1), one access channel."""
@@ -18,14 +19,6 @@ SMALL = (Path(__file__).parent / "data" / "fleet_small.txt").read_text(encoding=
 @pytest.fixture(scope="module")
 def small():
     return parse_library(SMALL)
-
-
-def goal_nodes(lib, p, d, stage):
-    if stage == TO_BAY:
-        return {int(lib.bay_nodes[p])}
-    if stage == CARRY:
-        return {int(lib.delivery_nodes[d])}
-    return {int(b) for b in lib.bay_nodes}
 
 
 def shortest_path_table(lib) -> np.ndarray:
@@ -44,21 +37,6 @@ def shortest_path_table(lib) -> np.ndarray:
                         if m >= 0:
                             q[s, a] = -1 - lib.dist[m, goals].min() - (a == WAIT)
     return q
-
-
-def python_rollout(lib, q, node, p, d, stage) -> int:
-    """Moves to the goal by the greedy policy, -1 if it never arrives (here: a visited node)."""
-    nb, nd = len(lib.bays), len(lib.delivery)
-    goals, seen, n = goal_nodes(lib, p, d, stage), set(), 0
-    while node not in goals:
-        if node in seen:
-            return -1
-        seen.add(node)
-        s = kernels.encode(node, p, d, stage, 0, nb, nd)
-        avail = [a for a in range(N_ACTIONS) if lib.next_node[node, a] >= 0]
-        best = max(avail, key=lambda a: (q[s, a], a == WAIT, -a))  # the kernels' tie rule
-        node, n = int(lib.next_node[node, best]), n + 1
-    return n
 
 
 def test_single_robot_rows_are_every_state_off_the_goal(small):

@@ -4,9 +4,7 @@ Python error naming the parameter. Run in a subprocess, so that a segfault (exit
 the test instead of killing pytest (before the checks, a (10, 5) Q-table segfaulted run_policy in
 3 runs of 4)."""
 
-import json
-import subprocess
-import sys
+from driver_helpers import run_driver
 
 # layout text -> "ok" (every step runs) or the start of the clean error's message
 LAYOUTS = {
@@ -104,25 +102,11 @@ def guards():
         except (ValueError, TypeError) as exc:
             out[name] = "error: " + str(exc)
     return out
-
-out = {"guards": guards()}
-for text in json.loads(sys.argv[1]):
-    print("running", repr(text), flush=True)
-    out[text] = run(text)
-print(json.dumps(out))
 """
 
 
 def test_degenerate_layouts_and_bad_input_never_crash_the_fleet_kernels():
-    proc = subprocess.run(
-        [sys.executable, "-c", DRIVER, json.dumps(list(LAYOUTS))], capture_output=True, text=True, timeout=600
-    )
-    assert proc.returncode == 0, (
-        f"exit {proc.returncode} (a negative code is a signal: -11 is a segfault)\n"
-        f"last step started: {proc.stdout.splitlines()[-1:]}\nstderr tail:\n{proc.stderr[-2000:]}"
-    )
-    outcome = json.loads(proc.stdout.splitlines()[-1])
-    guards = outcome.pop("guards")
+    outcome, guards = run_driver(DRIVER, LAYOUTS, 600, "step")
     assert {name: got.split(":")[0] for name, got in guards.items()} == {name: "error" for name in guards}, guards
     for name, got in guards.items():
         assert "\n" not in got, (name, got)  # one line

@@ -16,6 +16,7 @@ from qlmujoco.fleet import certificate, kernels, train
 from qlmujoco.fleet.layout import N_ACTIONS, WAIT, parse_library
 from qlmujoco.fleet.rules import MAX_FLEET_STEPS, n_states
 from qlmujoco.fleet.tasks import CARRY, RETURN, TO_BAY
+from fleet_helpers import goal_nodes, greedy, python_rollout
 
 TWO_BAYS = (Path(__file__).parent / "data" / "fleet_two_bays.txt").read_text(encoding="utf-8")
 """Floor 0 (nodes 0-11, row-major)::
@@ -55,14 +56,6 @@ def bfs(lib, goals) -> np.ndarray:
     return dist
 
 
-def goal_nodes(lib, p, d, stage):
-    if stage == TO_BAY:
-        return [int(lib.bay_nodes[p])]
-    if stage == CARRY:
-        return [int(lib.delivery_nodes[d])]
-    return [int(b) for b in lib.bay_nodes]
-
-
 def table_towards(lib, target) -> np.ndarray:
     """Q(s, a) = -(1 + BFS moves from the node after a to ``target(p, d, stage)``) - [a is wait]
     for the states with no robot around, -1000 elsewhere; then stage 4's transfer (T8: 80 %, -100
@@ -81,27 +74,6 @@ def table_towards(lib, target) -> np.ndarray:
                             q[s, a] = -1 - dist[m] - (a == WAIT)
     train.transfer_to_neighbours(q)
     return q
-
-
-def greedy(lib, q, s, node) -> int:
-    """The kernels' greedy choice, written out: the first strict maximum, from waiting, then up to right."""
-    best = WAIT
-    for a in range(N_ACTIONS):
-        if lib.next_node[node, a] >= 0 and q[s, a] > q[s, best]:
-            best = a
-    return best
-
-
-def python_rollout(lib, q, node, p, d, stage) -> int:
-    nb, nd = len(lib.bays), len(lib.delivery)
-    goals, seen, n = goal_nodes(lib, p, d, stage), set(), 0
-    while node not in goals:
-        if node in seen:
-            return -1
-        seen.add(node)
-        node = int(lib.next_node[node, greedy(lib, q, kernels.encode(node, p, d, stage, 0, nb, nd), node)])
-        n += 1
-    return n
 
 
 def python_encounter(lib, q, row):

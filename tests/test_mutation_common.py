@@ -38,3 +38,26 @@ def test_a_finite_number_is_open_at_its_low_end_unless_told_and_closed_at_its_hi
     for text in ("nan", "inf", "-inf"):
         refused(finite("--y", -math.inf), text, r"--y must be a finite number")
     refused(gamma, "x", r"--gamma must be a number, got 'x'")
+
+
+def test_a_figure_that_fails_is_said_and_left_out_and_the_others_are_drawn(tmp_path):
+    from qlmujoco.studies.common import draw_figures
+
+    class Files:
+        def __init__(self):
+            self.added = []
+
+        def add(self, path):
+            self.added.append(path.name)
+
+    def good(path):
+        path.write_text("figure")
+
+    def bad(path):
+        raise RuntimeError("no font")
+
+    said, files = [], Files()
+    failed = draw_figures(tmp_path, files, (("a.png", good), ("b.png", bad), ("c.png", good)), said.append)
+    assert failed == ["b.png"] and files.added == ["a.png", "c.png"]
+    assert said == [f"error: could not draw {tmp_path / 'b.png'}: RuntimeError: no font"]
+    assert (tmp_path / "c.png").read_text() == "figure" and not (tmp_path / "b.png").exists()

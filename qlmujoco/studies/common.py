@@ -160,6 +160,21 @@ def save_figure(fig, path: FilePath, files: RunFiles | None = None, dpi: float |
         files.add(path)
 
 
+def draw_figures(out: FilePath, files: RunFiles, figures, say) -> list[str]:
+    """Draw each ``(file name, draw)`` of ``figures`` (``draw(path)`` writes the figure) into
+    ``out`` and add it to ``files``. A figure that fails is said in one line (``say``) and left out,
+    never fatal: a figure must not cost the results written before it. Returns the names that failed."""
+    failed = []
+    for name, draw in figures:
+        try:
+            draw(out / name)
+            files.add(out / name)
+        except Exception as exc:
+            say(f"error: could not draw {out / name}: {type(exc).__name__}: {exc}")
+            failed.append(name)
+    return failed
+
+
 def markdown_table(header: list[str], rows: list[list]) -> str:
     """A Markdown table: a header row, the separator, one line per row of cells."""
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from . import commands
 from qlmujoco import Pose, build_mdp, load_map
 from .grid_sim import SIM_STORE, SIM_SUMMARY_FIELDS, format_sim_table, simulate_sample, summarize_sim
-from .common import add_moves_options, check_moves_options, study_weights
+from .common import add_moves_options, check_moves_options, draw_figures, study_weights
 from .grid_tours import add_import_options, load_study_map, run_tour_study, tabular_refusal
 from qlmujoco.cli import OneLineParser, OutputError, RunFiles, interruptible, phase, refuse, say, warm_up_kernels
 from qlmujoco.evaluate import PER_START_FIELDS, all_start_poses, evaluate_planner, optimality_gap, summarize
@@ -250,26 +250,22 @@ def summarize_planners(rows: list[dict], map_name: str, cell_size: float) -> lis
     return summary
 
 
-def draw_figures(out: FilePath, files: RunFiles, grid_map, mdp, tables, config, plot_start: Pose, title: str) -> list[str]:
+def grid_figures(out: FilePath, files: RunFiles, grid_map, mdp, tables, config, plot_start: Pose, title: str) -> list[str]:
     """training_curve.png and paths.png; returns the names of the figures that failed (each
-    failure is reported, the other figure still drawn)."""
-    failed = []
+    failure is reported, the other figure still drawn: `common.draw_figures`)."""
     seeds = [t.seed for t in tables]
-    for name in ("training_curve.png", "paths.png"):
-        try:
-            if name == "training_curve.png":
-                plot_training_curve(out / name, np.array([t.returns for t in tables]), [c[0] for c in tables[0].checks],
-                                    title=f"{title}: training return over {len(seeds)} seeds")
-            else:
-                planners = planners_for(mdp, tables[0].q, config.max_steps)
-                plot_paths(out / name, grid_map, {n: planners[n](plot_start) for n in PLANNER_NAMES}, DISPLAY_NAMES,
-                           title=f"{grid_map.name}: paths of QL, Dijkstra, A*, BFS and the exact optimum from cell "
-                                 f"{plot_start.cell}, heading {plot_start.heading} (QL: the seed-{seeds[0]} table)")
-            files.add(out / name)
-        except Exception as exc:  # a figure must not cost the results written before it
-            say(f"error: could not draw {out / name}: {type(exc).__name__}: {exc}")
-            failed.append(name)
-    return failed
+
+    def training_curve(path):
+        plot_training_curve(path, np.array([t.returns for t in tables]), [c[0] for c in tables[0].checks],
+                            title=f"{title}: training return over {len(seeds)} seeds")
+
+    def paths(path):
+        planners = planners_for(mdp, tables[0].q, config.max_steps)
+        plot_paths(path, grid_map, {n: planners[n](plot_start) for n in PLANNER_NAMES}, DISPLAY_NAMES,
+                   title=f"{grid_map.name}: paths of QL, Dijkstra, A*, BFS and the exact optimum from cell "
+                         f"{plot_start.cell}, heading {plot_start.heading} (QL: the seed-{seeds[0]} table)")
+
+    return draw_figures(out, files, (("training_curve.png", training_curve), ("paths.png", paths)), say)
 
 
 def study_meta(args, grid_map, mdp, config, tables, train_s, compile_s, n_starts, vi_gap) -> dict:
@@ -341,7 +337,7 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
         say(f"error: could not summarise the results: {type(exc).__name__}: {exc}; the tables and "
             "per_start.csv are kept")
         with phase("drawing training_curve.png and paths.png"):
-            failed = draw_figures(out, files, grid_map, mdp, tables, config, plot_start,
+            failed = grid_figures(out, files, grid_map, mdp, tables, config, plot_start,
                                   f"{map_name}: Q-learning ({schedule})")
         return None, ["the summary"] + failed
     files.add(write_json(out / "summary.json", {"meta": meta, "planners": summary}))
@@ -367,7 +363,7 @@ def run_study(args, grid_map, plot_start: Pose, files: RunFiles) -> tuple[dict, 
 
     # 5. Figures.
     with phase("drawing training_curve.png and paths.png"):
-        failed = draw_figures(out, files, grid_map, mdp, tables, config, plot_start,
+        failed = grid_figures(out, files, grid_map, mdp, tables, config, plot_start,
                               f"{map_name}: Q-learning ({schedule})")
 
     print(f"\n{map_name}: {grid_map.rows} x {grid_map.cols} grid, {len(grid_map.free_cells)} free cells, "

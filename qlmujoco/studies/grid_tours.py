@@ -31,6 +31,8 @@ from qlmujoco.planners import DISPLAY_NAMES, plan_greedy
 from qlmujoco.report import format_table, plot_paths, write_csv, write_json
 from qlmujoco.tour import RoutingUnavailable, prepare_tour
 
+from .common import draw_figures
+
 GREEDY = ("dijkstra", "astar", "bfs")
 STUDY_ROUTING_SOLUTIONS = 20
 """The routing solver's solutions per start in the study (it plans from every start pose; one
@@ -166,16 +168,12 @@ def run_tour_study(args, grid_map, plot_start: Pose, files: RunFiles, why: str) 
                               "starts_asked": args.starts, "sample_seed": args.sim_seed,
                               "means": "over the successful runs only (sim_runs_ok of sim_runs)"}
         write_json(out / "summary.json", {"meta": meta, "planners": summary})
-    failed = []
-    try:
-        paths = {n: p(plot_start) for n, p in planners.items()}
-        plot_paths(out / "paths.png", grid_map, paths, DISPLAY_NAMES,
+    def draw_paths(path):
+        plot_paths(path, grid_map, {n: p(plot_start) for n, p in planners.items()}, DISPLAY_NAMES,
                    title=f"{grid_map.name}: {grid_map.n_targets} targets from cell {plot_start.cell}, heading "
                          f"{plot_start.heading} (QL and the MDP optimum left out)")
-        files.add(out / "paths.png")
-    except Exception as exc:  # a figure must not cost the results
-        say(f"error: could not draw {out / 'paths.png'}: {type(exc).__name__}: {exc}")
-        failed.append("paths.png")
+
+    failed = draw_figures(out, files, (("paths.png", draw_paths),), say)
     print(f"\n{grid_map.name}: {grid_map.rows} x {grid_map.cols} grid, {len(grid_map.free_cells)} free cells, "
           f"{grid_map.n_targets} targets\n")
     print(format_table(summary, grid_map.name, DISPLAY_NAMES, tour_note(meta, summary)))

@@ -49,7 +49,8 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from . import commands
-from .common import OneLineParser, add_run_options, check_run_options, load_average, pyplot, save_figure, study_run
+from .common import OneLineParser, add_run_options, check_run_options, draw_figures, load_average, pyplot, save_figure, \
+    study_run
 from qlmujoco import __version__
 from qlmujoco.cli import RunFiles, say
 from qlmujoco.fits import fit_exponential, fit_power_law
@@ -681,16 +682,9 @@ def run_study(args, files: RunFiles, t_start: float) -> dict:
             "timing": "wall time in a worker process; workers share the machine's cores (see jobs and the load)"}
     summary = {"meta": meta, "records": records, "fits": fit_sweeps(records), "breaking_point": breaking_point(records)}
     summary["answer"] = answer(summary)
-    failed = []
-    for name, draw in (("scaling_size.png", lambda p: plot_sweep(p, records, summary["fits"], "size")),
-                       ("scaling_targets.png", lambda p: plot_sweep(p, records, summary["fits"], "targets")),
-                       ("many_targets.png", lambda p: plot_many(p, records))):
-        try:
-            draw(out / name)
-            files.add(out / name)
-        except Exception as exc:  # a figure must not cost the results
-            say(f"error: could not draw {out / name}: {type(exc).__name__}: {exc}")
-            failed.append(name)
+    failed = draw_figures(out, files, (("scaling_size.png", lambda p: plot_sweep(p, records, summary["fits"], "size")),
+                                       ("scaling_targets.png", lambda p: plot_sweep(p, records, summary["fits"], "targets")),
+                                       ("many_targets.png", lambda p: plot_many(p, records))), say)
     meta["run_time_s"] = time.perf_counter() - t_start
     meta["load_average_end"] = load_average()
     files.add(write_json(out / "summary.json", summary))

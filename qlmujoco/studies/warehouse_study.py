@@ -42,8 +42,8 @@ import numpy as np
 
 from . import commands
 from .warehouse_sim import add_sim_options, check_sim_options, format_sim_table, run_simulations
-from .common import OneLineParser, add_lift_options, add_run_options, check_run_options, count, finite, lift_times, \
-    load_average, pyplot, save_figure, study_run
+from .common import OneLineParser, add_lift_options, add_run_options, check_run_options, count, draw_figures, finite, \
+    lift_times, load_average, pyplot, save_figure, study_run
 from qlmujoco.intervals import t_interval, wilson_interval
 
 DEFAULT_ROBOTS = (10, 50, 100, 200, 400)
@@ -552,16 +552,9 @@ def run_study(args, files, t_start: float) -> dict:
         summary["sim_records"], sim_error = run_simulations(args, files)
     biggest = max(records, key=lambda r: (r["method"] == args.methods[0], r["robots"], -r["seed"]))
     title = f"{problem.name} ({problem.assignment}, {args.model}), {args.steps} steps, seeds {args.seeds}"
-    failed = []
-    for name, draw in (("throughput.png", lambda p: plot_throughput(p, aggregates, title)),
-                       ("plan_time.png", lambda p: plot_plan_time(p, aggregates, 1e3 * args.time_limit)),
-                       ("congestion.png", lambda p: plot_congestion(p, biggest))):
-        try:
-            draw(out / name)
-            files.add(out / name)
-        except Exception as exc:  # a figure must not cost the results
-            say(f"error: could not draw {out / name}: {type(exc).__name__}: {exc}")
-            failed.append(name)
+    failed = draw_figures(out, files, (("throughput.png", lambda p: plot_throughput(p, aggregates, title)),
+                                       ("plan_time.png", lambda p: plot_plan_time(p, aggregates, 1e3 * args.time_limit)),
+                                       ("congestion.png", lambda p: plot_congestion(p, biggest))), say)
     meta["run_time_s"] = time.perf_counter() - t_start
     meta["load_average_end"] = load_average()
     files.add(write_json(out / "summary.json", summary))
