@@ -120,7 +120,8 @@ class TaskState:
         self._tail: dict[int, int] = {}
         self.tasks_by_robot = np.zeros(n, dtype=np.int64)  # tasks each robot has finished
 
-    def _dist_to(self, goal: int) -> np.ndarray:
+    def dist_to(self, goal: int) -> np.ndarray:
+        """Grid4 distances to ``goal`` from every node of the problem's graph (cached per goal)."""
         table = self._dist.get(goal)
         if table is None:
             if len(self._dist) > 4096:
@@ -167,7 +168,7 @@ class TaskState:
     def _tail_cost(self, tid: int, t: tuple) -> int:
         key = tid % len(self.tasks)
         if key not in self._tail:
-            self._tail[key] = sum(int(self._dist_to(b)[a]) for a, b in zip(t[:-1], t[1:]))
+            self._tail[key] = sum(int(self.dist_to(b)[a]) for a, b in zip(t[:-1], t[1:]))
         return self._tail[key]
 
     def _front(self, k: int):
@@ -242,10 +243,10 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
     model = action_model or problem.action_model
     base = problem.graph()
     pos = problem.robots(n).astype(np.int32)
-    bank = _lift_bank(problem, lifts, n, model)
+    tasks = TaskState(problem, base, n)
+    bank = _lift_bank(problem, lifts, n, model, base, tasks.dist_to)
     graph = base if bank is None else bank.graph
     head = np.zeros(n, dtype=np.int8) if model == "rotation" else None
-    tasks = TaskState(problem, base, n)
     planner.reset(graph, model, n, seed)
     parked_option = bank is not None and getattr(planner, "takes_parked", False)
     plan_ms, violations, finished_at = [], (), []
@@ -279,13 +280,12 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
         nhead = None if head is None else np.asarray(nhead, dtype=np.int8)
         found = check_transition(graph, model, pos, head, nxt, nhead, step=t, follow=problem.follow)
         if bank is not None and not found:
-            parked = bank.parked()
             nxt = bank.execute(pos, nxt, t)
             found = check_transition(graph, model, pos, head, nxt, nhead, step=t, follow=problem.follow)
         if found:
             valid, violations = False, tuple(found[:MAX_VIOLATIONS_KEPT])
             break
-        busy = tasks.busy() if bank is None else tasks.busy() & ~parked & ~bank.parked()
+        busy = tasks.busy() if bank is None else tasks.busy() & ~bank.parked()  # queued (callers too) or riding
         still = (nxt == pos) if head is None else (nxt == pos) & (nhead == head)
         waits += int((still & busy).sum())
         pos, head = nxt, nhead
@@ -322,15 +322,16 @@ def run_lifelong(problem: Problem, planner, robots: int | None = None, steps: in
                           lifts=_lift_fields(problem, bank), **(_trace_fields(trace) if trace else {}))
 
 
-def _lift_bank(problem: Problem, lifts, n: int, model: str):
-    """The run's `qlmujoco.warehouse.lifts.LiftBank`, None without ``lifts``."""
+def _lift_bank(problem: Problem, lifts, n: int, model: str, base, distances):
+    """The run's `qlmujoco.warehouse.lifts.LiftBank` (on the problem's graph ``base``, with the
+    task stream's cached ``distances``), None without ``lifts``."""
     if lifts is None:
         return None
     from .lifts import LiftBank
 
     if model != "grid4":
         raise ValueError(f"lifts: the lift cars need the grid4 model, not {model!r}")
-    return LiftBank(problem, lifts, n)
+    return LiftBank(problem, lifts, n, base=base, distances=distances)
 
 
 def _lift_fields(problem: Problem, bank) -> dict | None:

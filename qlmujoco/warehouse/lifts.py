@@ -70,8 +70,8 @@ class LiftBank:
     """The lifts of one lifelong run (module docstring): cars, seats, queues and counts.
 
     Attributes:
-        graph: the planners' graph (the problem's plus the seats).
-        n_base: nodes of the problem's own graph; seats are ``n_base ..``.
+        graph: the planners' graph (the problem's, ``base``, plus the seats, numbered from its
+            node count).
         where: per robot None (on the floor), ("queue", lift, floor) or ("car", lift).
         rides: rides finished (robots that left a car); ride_steps: steps from each call to the
             leaving, summed over finished rides; queue_steps, car_steps: robot-steps spent queued
@@ -79,21 +79,23 @@ class LiftBank:
             own moves not counted).
     """
 
-    def __init__(self, problem: Problem, times: LiftTimes, n_robots: int):
-        from qlmujoco.mapf.graph import graph_from_adjacency
+    def __init__(self, problem: Problem, times: LiftTimes, n_robots: int, base=None, distances=None):
+        """``base``: the problem's graph (built when None); ``distances(goal)``: grid4 distances to
+        ``goal`` on it (the run's cached ones, `lifelong.TaskState.dist_to`; computed when None)."""
+        from qlmujoco.mapf.graph import distances_to, graph_from_adjacency
 
         if not isinstance(times, LiftTimes):
             raise ValueError(f"lifts must be a qlmujoco.fleet.lifts.LiftTimes, got {type(times).__name__}")
         self.times, self.problem = times, problem
         self.landings = channels_of(problem)
-        self.n_base = problem.n_nodes
         cap = times.capacity
         rows = np.asarray(problem.adjacency, dtype=np.int32)
         seats = np.full((len(self.landings) * cap, rows.shape[1]), -1, dtype=np.int32)
-        self.base = problem.graph()
+        self.base = problem.graph() if base is None else base
+        self.distances = distances or (lambda goal: distances_to(self.base, goal))
         self.graph = graph_from_adjacency(np.vstack([rows, seats]))
-        self._dist: dict[int, np.ndarray] = {}
-        self.seats = [list(range(self.n_base + k * cap, self.n_base + (k + 1) * cap)) for k in range(len(self.landings))]
+        n_base = self.base.n_nodes
+        self.seats = [list(range(n_base + k * cap, n_base + (k + 1) * cap)) for k in range(len(self.landings))]
         self.cars = [Car(pair, times) for pair in self.landings]
         self.call_of = {}  # landing node -> (lift, floor)
         for k, (a, b) in enumerate(self.landings):
@@ -135,7 +137,7 @@ class LiftBank:
             if self.where[i] is not None or lift is None or int(goals[i]) == v:
                 continue
             far = self.landings[lift[0]][1 - lift[1]]
-            d = self._distances(int(goals[i]))
+            d = self.distances(int(goals[i]))
             if d[v] == 1 + d[far]:
                 self._call(i, lift, t)
 
@@ -143,14 +145,6 @@ class LiftBank:
         self.cars[lift[0]].call(int(i), lift[1], t * self.times.step_s)
         self.where[i] = ("queue", lift[0], lift[1])
         self.called_at[i] = t
-
-    def _distances(self, goal: int) -> np.ndarray:
-        from qlmujoco.mapf.graph import distances_to
-
-        d = self._dist.get(goal)
-        if d is None:
-            d = self._dist[goal] = distances_to(self.base, goal)
-        return d
 
     def execute(self, pos: np.ndarray, planned: np.ndarray, t: int) -> np.ndarray:
         """The step made of the planned one (rules 2 and 3): planned rides made calls, parked robots and
