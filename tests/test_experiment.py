@@ -238,7 +238,7 @@ def test_ctrl_c_while_rendering_writes_no_video(tmp_path):
     assert left == [], f"left behind: {left}; stderr: {err}"  # no video, no temporary
 
 
-@pytest.mark.parametrize("out, why", [(".", "is a folder"), ("clip.avi", "ending in .mp4"),
+@pytest.mark.parametrize("out, why", [(".", "is a folder"), ("clip.avi", "--out clip.avi: the video is an MP4; give a path ending in .mp4"),
                                       ("/proc/clip.mp4", "cannot write"), ("taken/clip.mp4", "is a file")])
 def test_render_video_checks_out_before_any_work(tmp_path, monkeypatch, capsys, out, why):
     from qlmujoco.studies import render_video

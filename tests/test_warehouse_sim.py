@@ -79,7 +79,7 @@ def test_bad_window_options_are_one_line_before_any_work(tmp_path, capsys):
         (small + ["--simulate", "--sim-steps", "51"], "--sim-steps 51: longer than the study's runs (--steps 50)"),
         (small + ["--simulate", "--sim-steps", "0"], "--sim-steps must be at least 1, got 0"),
         (small + ["--simulate", "--sim-schedule", "late"], "--sim-schedule"),
-        (small + ["--simulate", "--video", str(tmp_path / "v.avi")], "the video is an MP4"),
+        (small + ["--simulate", "--video", str(tmp_path / "v.avi")], f"--video {tmp_path / 'v.avi'}: the video is an MP4"),
         (small + ["--simulate", "--video", str(tmp_path)], "is a folder"),
         (small + ["--simulate", "--video", str(a_file / "v.mp4")], "is a file, not a folder"),
         (["--problem", "library", "--robots", "5", "--simulate"], "--simulate: library is not a grid"),

@@ -175,6 +175,24 @@ def draw_figures(out: FilePath, files: RunFiles, figures, say) -> list[str]:
     return failed
 
 
+def check_video_path(out: FilePath, suffix: str = ".mp4", option: str = "--out") -> str | None:
+    """Why ``out`` (given as ``option``) cannot take the video (``suffix`` ``.mp4``) or the still
+    (``.png``), or None if it can: it must end in ``suffix``, not be a folder, and its folder must
+    exist or be creatable, and be writable."""
+    from qlmujoco.cli import check_output_dir
+
+    what = "the video is an MP4" if suffix == ".mp4" else "--still writes a PNG"
+    if out.is_dir():
+        return f"{option} {out}: is a folder; give a file path ending in {suffix}"
+    if out.suffix.lower() != suffix:
+        return f"{option} {out}: {what}; give a path ending in {suffix}"
+    try:
+        check_output_dir(out.parent, f"{option} {out}: folder")
+    except OutputError as exc:
+        return str(exc)
+    return None
+
+
 def markdown_table(header: list[str], rows: list[list]) -> str:
     """A Markdown table: a header row, the separator, one line per row of cells."""
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]

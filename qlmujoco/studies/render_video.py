@@ -44,9 +44,9 @@ from pathlib import Path as FilePath
 from tqdm import tqdm
 
 from . import commands
-from .common import OneLineParser, add_moves_options, check_moves_options, study_weights
+from .common import OneLineParser, add_moves_options, check_moves_options, check_video_path, study_weights
 from qlmujoco.batch import CONTROLLERS
-from qlmujoco.cli import OneLineParser, OutputError, check_output_dir, interruptible, phase, say, warm_up_kernels
+from qlmujoco.cli import OneLineParser, interruptible, phase, say, warm_up_kernels
 from qlmujoco.grid import GridMap, load_map
 from qlmujoco.mdp import MDP, build_mdp, check_mdp_size
 from qlmujoco.path import Pose
@@ -129,22 +129,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.seed < 0:
         ap.error(f"--seed must be non-negative, got {args.seed}")
     return args
-
-
-def check_video_path(out: FilePath, suffix: str = ".mp4") -> str | None:
-    """Why ``out`` cannot take the video (``suffix`` ``.mp4``) or the still (``.png``), or None if
-    it can: it must end in ``suffix``, not be a folder, and its folder must exist or be
-    creatable, and be writable."""
-    what = "the video is an MP4" if suffix == ".mp4" else "--still writes a PNG"
-    if out.is_dir():
-        return f"--out {out}: is a folder; give a file path ending in {suffix}"
-    if out.suffix.lower() != suffix:
-        return f"--out {out}: {what}; give a path ending in {suffix}"
-    try:
-        check_output_dir(out.parent, f"--out {out}: folder")
-    except OutputError as exc:
-        return str(exc)
-    return None
 
 
 def check_inputs(args) -> tuple[GridMap, Pose] | str:

@@ -26,7 +26,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from .common import count
+from .common import check_video_path, count
 
 DEFAULT_SIM_ROBOTS = 20
 DEFAULT_SIM_STEPS = 200
@@ -67,7 +67,7 @@ def check_sim_options(ap, args) -> None:
         ap.error(f"--sim-steps {args.sim_steps}: longer than the study's runs (--steps {args.steps})")
     args.sim_schedule = args.sim_schedule or "adg"
     if args.video is not None:
-        why = _video_problem(args.video)
+        why = check_video_path(args.video, option="--video")
         if why:
             ap.error(why)
         from qlmujoco import render
@@ -76,20 +76,6 @@ def check_sim_options(ap, args) -> None:
             render.check_renderer()
         except render.RendererUnavailable as exc:
             ap.error(f"--video: {exc}")
-
-
-def _video_problem(path: FilePath) -> str | None:
-    from qlmujoco.cli import OutputError, check_output_dir
-
-    if path.is_dir():
-        return f"--video {path}: is a folder; give a file path ending in .mp4"
-    if path.suffix.lower() != ".mp4":
-        return f"--video {path}: the video is an MP4; give a path ending in .mp4"
-    try:
-        check_output_dir(path.parent, f"--video {path}: folder")
-    except OutputError as exc:
-        return str(exc)
-    return None
 
 
 def simulate_method(args, method: str, video: FilePath | None) -> dict:
