@@ -50,6 +50,7 @@ def test_one_ride_from_an_idle_car_by_hand():
     assert rec["lifts"] == "resource" and rec["lift_rides"] == 1 and rec["lift_ride_steps_mean"] == 5
     assert rec["lift_queue_steps"] == 1 and rec["lift_car_steps"] == 3  # after step 2 queued, after 3, 4, 5 in the car
     assert r.tasks_finished == 1 and r.valid
+    assert r.waits == 0  # queued and riding steps are not waits; on the floor it always moved
 
 
 @pytest.mark.parametrize("steps, tasks", [(35, 3), (36, 4)])
@@ -109,6 +110,7 @@ def test_a_rider_waits_in_the_car_while_its_landing_is_taken():
     r = run(two_floors([0, 3], [5, 3]), 20)
     assert (r.positions[7:, 0] == SEAT).all() and (r.positions[:, 1] == 3).all()
     assert r.record()["lift_rides"] == 0
+    assert r.waits == 20  # robot 1 holds a task and stands still every step; robot 0's lift steps are not waits
 
 
 def test_stopped_behind_a_parked_robot_by_hand():
